@@ -1,0 +1,120 @@
+"""An independent check of strict priority, with no null space.
+
+:func:`solve_lexicographic` solves the same hierarchy the textbook way: level
+``p`` is an ordinary constrained QP over the full vector ``x``,
+
+    min  1/2 ||A_p x - b_p||^2 + 1/2 ||w_p||^2
+    s.t. C_p x - d_p <= w_p,  w_p >= 0,
+         A_j x = A_j x^(p-1)                 for every higher level j,
+         C_j x <= max(d_j + w_j, C_j x^(p-1)) for every higher level j,
+
+where ``x^(p-1)`` is this method's own answer after level ``p-1``. The optimum
+of a level's equality residual ``A_j x`` and of its slack ``w_j`` is unique
+(the cost is strictly convex in them), so holding those values is exactly
+"never degrade a higher level". There is no regularisation and no rank
+threshold; the QPs are written in cvxpy and solved by DAQP (any cvxpy QP
+solver can be chosen).
+
+:func:`compare_levels` returns the per-level differences of the residual norms
+between a :class:`~hompc.hqp.HierarchicalSolution` and this reference.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+
+from hompc.backends import QPFailure
+from hompc.backends.cvxpy_backend import solve_problem
+from hompc.errors import SolverError
+from hompc.task import as_levels
+
+__all__ = ["ReferenceLevel", "solve_lexicographic", "compare_levels"]
+
+
+
+@dataclass
+class ReferenceLevel:
+    """Per-level residual norms of the reference solution (at its final x)."""
+
+    name: str
+    eq_residual: float
+    ineq_violation: float
+
+
+def solve_lexicographic(
+    levels, *, hold_tolerance: float = 1e-10, solver: str = "DAQP"
+) -> tuple[np.ndarray, list[ReferenceLevel]]:
+    """Solve a hierarchy as a sequence of explicitly constrained QPs.
+
+    Args:
+        levels: as for :func:`hompc.solve_hierarchical`.
+        hold_tolerance: absolute slack on held inequality rows.
+        solver: the cvxpy QP solver.
+
+    Returns:
+        ``(x, reports)``: the final point and one :class:`ReferenceLevel` per level.
+
+    Raises:
+        SolverError: a level's QP did not reach an optimal status.
+    """
+    levs = as_levels(levels)
+    tasks = [lev.stacked() for lev in levs]
+    n = levs[0].n
+    x_prev = np.zeros(n)
+    for p, task in enumerate(tasks):
+        x = cp.Variable(n)
+        cost = 0.0 * cp.sum(x)
+        constraints = []
+        if task.n_eq:
+            cost = cost + 0.5 * cp.sum_squares(task.A @ x - task.b)
+        if task.n_ineq:
+            w = cp.Variable(task.n_ineq)
+            cost = cost + 0.5 * cp.sum_squares(w)
+            constraints += [task.C @ x - task.d <= w, w >= 0]
+        for j in range(p):
+            hj = tasks[j]
+            if hj.n_eq:
+                constraints.append(hj.A @ x == hj.A @ x_prev)
+            if hj.n_ineq:
+                bound = np.maximum(hj.d + hj.ineq_violation(x_prev), hj.C @ x_prev)
+                constraints.append(hj.C @ x <= bound + hold_tolerance)
+        if not (task.n_eq or task.n_ineq):
+            continue
+        problem = cp.Problem(cp.Minimize(cost), constraints)
+        try:
+            solve_problem(problem, f"reference level {p}", solver)
+        except QPFailure as exc:
+            raise SolverError(str(exc), level=p, tasks=levs[p].names, backend="reference") from None
+        x_prev = np.asarray(x.value, dtype=float)
+    reports = [
+        ReferenceLevel(
+            name=lev.name,
+            eq_residual=float(np.linalg.norm(t.eq_residual(x_prev))),
+            ineq_violation=float(np.linalg.norm(t.ineq_violation(x_prev))),
+        )
+        for lev, t in zip(levs, tasks)
+    ]
+    return x_prev, reports
+
+
+def compare_levels(solution, reference: list[ReferenceLevel]) -> np.ndarray:
+    """Per-level ``max(|eq residual diff|, |inequality violation diff|)``.
+
+    Args:
+        solution: a :class:`~hompc.hqp.HierarchicalSolution`.
+        reference: the reports of :func:`solve_lexicographic` on the same levels.
+
+    Returns:
+        (m,) array of absolute disagreements, one per level.
+    """
+    if len(solution.levels) != len(reference):
+        raise ValueError(f"{len(solution.levels)} levels in the solution but {len(reference)} in the reference")
+    return np.array(
+        [
+            max(abs(s.eq_residual - r.eq_residual), abs(s.ineq_violation - r.ineq_violation))
+            for s, r in zip(solution.levels, reference)
+        ]
+    )
