@@ -12,8 +12,10 @@ where ``x^(p-1)`` is this method's own answer after level ``p-1``. The optimum
 of a level's equality residual ``A_j x`` and of its slack ``w_j`` is unique
 (the cost is strictly convex in them), so holding those values is exactly
 "never degrade a higher level". There is no regularisation and no rank
-threshold; the QPs are written in cvxpy and solved by DAQP (any cvxpy QP
-solver can be chosen).
+threshold; the QPs are written in cvxpy and solved by DAQP with its default
+tolerances (Clarabel is tried when DAQP fails; any cvxpy QP solver can be
+chosen). Its own accuracy is about 1e-6 relative, which bounds how closely
+it can confirm a solution.
 
 :func:`compare_levels` returns the per-level differences of the residual norms
 between a :class:`~hompc.hqp.HierarchicalSolution` and this reference.
@@ -32,7 +34,6 @@ from hompc.errors import SolverError
 from hompc.task import as_levels
 
 __all__ = ["ReferenceLevel", "solve_lexicographic", "compare_levels"]
-
 
 
 @dataclass
@@ -87,7 +88,10 @@ def solve_lexicographic(
         try:
             solve_problem(problem, f"reference level {p}", solver)
         except QPFailure as exc:
-            raise SolverError(str(exc), level=p, tasks=levs[p].names, backend="reference") from None
+            try:  # a second, interior-point opinion before giving up
+                solve_problem(problem, f"reference level {p}", "CLARABEL")
+            except QPFailure as exc2:
+                raise SolverError(f"{exc}; {exc2}", level=p, tasks=levs[p].names, backend="reference") from None
         x_prev = np.asarray(x.value, dtype=float)
     reports = [
         ReferenceLevel(
@@ -118,3 +122,83 @@ def compare_levels(solution, reference: list[ReferenceLevel]) -> np.ndarray:
             for s, r in zip(solution.levels, reference)
         ]
     )
+
+
+def solution_scale(solution) -> float:
+    """``1 + max level residual + ||x||``: the yardstick for relative comparisons."""
+    worst = max((max(r.eq_residual, r.ineq_violation) for r in solution.levels), default=0.0)
+    return 1.0 + worst + float(np.linalg.norm(solution.x))
+
+
+def level_disagreement(a, b) -> float:
+    """Largest per-level residual difference of two solutions, relative to their scale."""
+    diff = max(
+        max(abs(x.eq_residual - y.eq_residual), abs(x.ineq_violation - y.ineq_violation))
+        for x, y in zip(a.levels, b.levels)
+    )
+    return diff / max(solution_scale(a), solution_scale(b))
+
+
+def sigma_limit(tasks, sigmas=(1e-8, 1e-9), rtol: float = 1e-6, backend="quadprog"):
+    """The hierarchical solution at ``sigmas[-1]`` if it has converged in sigma, else ``None``.
+
+    The reference of :func:`solve_lexicographic` has no regularisation: it is
+    the limit ``sigma -> 0`` of eq. (9). Some hierarchies have a level whose
+    optimum is attained only far away (a constraint nearly orthogonal to the
+    free directions); there ``sigma`` decides how far the solver goes, and no
+    finite ``sigma`` matches the limit. Those return ``None``.
+    """
+    from hompc.hqp import solve_hierarchical
+
+    sols = [solve_hierarchical(tasks, backend=backend, sigma=s) for s in sigmas]
+    for a, b in zip(sols, sols[1:]):
+        if level_disagreement(a, b) > rtol:
+            return None
+    return sols[-1]
+
+
+@dataclass
+class RandomCheck:
+    """Summary of :func:`check_random_hierarchies`."""
+
+    cases: int
+    levels: int
+    worst_backends: float
+    worst_reference: float
+    sigma_sensitive: int
+    worst_drift: float
+    seconds: float
+
+
+def check_random_hierarchies(cases: int = 200, seed: int = 0, backends=("quadprog", "cvxpy")) -> RandomCheck:
+    """Solve random hierarchies with every backend and with the reference.
+
+    Returns the worst relative per-level disagreement between the backends (at
+    the default ``sigma``), the worst between the sigma-converged quadprog
+    solution (:func:`sigma_limit`) and :func:`solve_lexicographic`, how many
+    cases were sigma-sensitive (not compared with the reference), and the worst
+    relative :meth:`~hompc.hqp.HierarchicalSolution.priority_drift`.
+    """
+    import time
+
+    from hompc.hqp import solve_hierarchical
+    from hompc.random_tasks import build, random_spec
+
+    rng = np.random.default_rng(seed)
+    t0 = time.perf_counter()
+    worst_b = worst_r = worst_d = 0.0
+    n_levels = sensitive = 0
+    for _ in range(cases):
+        tasks = build(random_spec(rng))
+        n_levels += len(tasks)
+        sols = [solve_hierarchical(tasks, backend=be) for be in backends]
+        for s in sols[1:]:
+            worst_b = max(worst_b, level_disagreement(sols[0], s))
+        worst_d = max(worst_d, max(s.priority_drift() / solution_scale(s) for s in sols))
+        lim = sigma_limit(tasks)
+        if lim is None:
+            sensitive += 1
+            continue
+        _, ref = solve_lexicographic(tasks)
+        worst_r = max(worst_r, float(compare_levels(lim, ref).max()) / solution_scale(lim))
+    return RandomCheck(cases, n_levels, worst_b, worst_r, sensitive, worst_d, time.perf_counter() - t0)

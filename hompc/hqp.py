@@ -19,7 +19,8 @@ positive tolerance, and held rows that no longer touch a free variable
 constraint sets that are consistent only to round-off. The held bound is
 re-read from the actual solution after each level (``max(bound, C_bar x)``),
 so the tolerance cannot compound into infeasibility; how much it let a higher
-level move is reported by :meth:`HierarchicalSolution.priority_drift`.
+level worsen is reported by :meth:`HierarchicalSolution.priority_drift` and
+bounded by :attr:`LevelReport.drift_bound`.
 """
 
 from __future__ import annotations
@@ -74,8 +75,17 @@ class LevelReport:
     ``rank`` is ``r`` of eq. (7) for this level, ``nullspace_dim`` the number of
     columns of ``N_p`` after it; ``held_rows``/``dropped_rows`` count the higher
     inequality rows kept in / dropped from this level's QP; ``hold_tolerance``
-    is the relative margin they were held with; ``x_partial`` is ``N_{p-1} x_p``
+    is the relative margin they were held with; ``solver`` names the QP solver
+    that answered (empty when the level needed no QP); ``x_partial`` is ``N_{p-1} x_p``
     and ``x_global`` is ``x_bar_p`` of eq. (4).
+
+    ``drift_bound`` is what the algorithm guarantees for this level against
+    all lower levels, accumulated while solving: a later step ``dx`` can
+    change ``||A_p x - b_p||`` by at most ``tau ||dx||`` (it lies in null-space
+    directions whose singular values are below ``tau``), and each held
+    inequality row by at most the margin it was held with (or by
+    ``drop_tolerance ||c|| ||dx||`` while dropped). :attr:`drift` never exceeds
+    it (up to round-off); :meth:`HierarchicalSolution.check_priority` checks.
     """
 
     index: int
@@ -93,9 +103,22 @@ class LevelReport:
     held_rows: int
     dropped_rows: int
     hold_tolerance: float
+    solver: str
     solve_time: float
     x_partial: np.ndarray = field(repr=False)
     x_global: np.ndarray = field(repr=False)
+    drift_bound: float = 0.0
+
+    @property
+    def drift(self) -> float:
+        """How much the levels below *worsened* this level's residual norms (>= 0).
+
+        Lower levels may improve a higher level a little (its regularised
+        optimum stops ``O(sigma)`` short of the exact one); that is not drift.
+        """
+        return max(
+            0.0, self.eq_residual - self.eq_residual_at_level, self.ineq_violation - self.ineq_violation_at_level
+        )
 
 
 @dataclass
@@ -117,21 +140,39 @@ class HierarchicalSolution:
     solve_time: float
 
     def priority_drift(self) -> float:
-        """Largest change of any level's residual after that level was solved.
+        """Largest worsening of any level's residual norms after that level was solved.
 
-        Zero in exact arithmetic: lower levels never touch a higher optimum.
-        In floating point it is bounded by round-off, the null-space threshold
-        ``tau`` and the hold tolerance.
+        Zero in exact arithmetic: lower levels never degrade a higher optimum.
+        In floating point it is bounded per level by
+        :attr:`LevelReport.drift_bound` (null-space threshold ``tau`` and hold
+        tolerance); :meth:`check_priority` enforces that.
         """
-        drifts = [0.0]
+        return max((rep.drift for rep in self.levels), default=0.0)
+
+    def check_priority(self, slack: float = 1e-12) -> None:
+        """Raise :class:`SolverError` if any level drifted beyond its guaranteed bound.
+
+        ``slack`` is an absolute allowance for round-off, scaled by
+        ``1 + ||x|| + residual``.
+        """
+        scale = 1.0 + float(np.linalg.norm(self.x))
         for rep in self.levels:
-            drifts.append(abs(rep.eq_residual - rep.eq_residual_at_level))
-            drifts.append(abs(rep.ineq_violation - rep.ineq_violation_at_level))
-        return max(drifts)
+            limit = rep.drift_bound + slack * (scale + rep.eq_residual + rep.ineq_violation)
+            if rep.drift > limit:
+                raise SolverError(
+                    f"strict priority violated: residuals moved by {rep.drift:.3g} after the level "
+                    f"was solved; the algorithm guarantees at most {limit:.3g}",
+                    level=rep.index,
+                    tasks=rep.tasks,
+                    backend=self.backend,
+                )
 
     def table(self) -> str:
         """A plain-text table of the per-level report."""
-        head = f"{'lvl':>3} {'name':<24} {'eq':>4} {'ineq':>4} {'||Ax-b||':>10} {'||max(Cx-d,0)||':>16} {'null':>5} {'ms':>7}"
+        head = (
+            f"{'lvl':>3} {'name':<24} {'eq':>4} {'ineq':>4} {'||Ax-b||':>10} "
+            f"{'||max(Cx-d,0)||':>16} {'null':>5} {'ms':>7}"
+        )
         rows = [head]
         for r in self.levels:
             rows.append(
@@ -197,8 +238,11 @@ def solve_hierarchical(
     held_C = np.zeros((0, n))
     held_bound = np.zeros(0)
     held_rows_of: list[tuple[int, int, int]] = []  # (level, start, stop) in held stack
+    row_allow = np.zeros(0)  # per held row: how much lower levels were allowed to raise it
+    eq_held: list[int] = []  # levels whose equalities shaped the null space
+    eq_allow = np.zeros(len(levs))  # per level: tau * (length of the later steps)
     stacked: list[Task] = []
-    partial: list[tuple] = []
+    reports: list[LevelReport] = []
     t_start = time.perf_counter()
     for i, lev in enumerate(levs):
         task = lev.stacked()
@@ -207,6 +251,7 @@ def solve_hierarchical(
         nz = N.shape[1]
         n_held = n_drop = 0
         tol_used = 0.0
+        solver_used = ""
         dx = np.zeros(n)
         if nz > 0 and (task.n_eq or task.n_ineq):
             keep = np.zeros(0, dtype=bool)
@@ -233,6 +278,7 @@ def solve_hierarchical(
                 )
                 try:
                     z, _mu = be.solve_level(prob)
+                    solver_used = getattr(be, "last_solver", "") or be_name
                     break
                 except QPInfeasible as exc:
                     # The level QP is feasible by construction (z = 0 with a large
@@ -263,9 +309,16 @@ def solve_hierarchical(
                 )
             dx = N @ z
             x_new = x_bar + dx
+            step = float(np.linalg.norm(dx))
+            # What this step may cost the higher levels (see LevelReport.drift_bound):
+            for j in eq_held:
+                eq_allow[j] += tau * step
+            if held_C.shape[0]:
+                row_allow[~keep] += drop_tolerance * np.linalg.norm(held_C[~keep], axis=1) * step
             if n_held:
                 excess = prob.C_held @ x_new - bound
                 allowed = (tol_used + 1e-7) * np.maximum(1.0, np.abs(bound))
+                row_allow[keep] += allowed
                 worst = int(np.argmax(excess - allowed))
                 if excess[worst] > allowed[worst]:
                     owner = _owner(np.flatnonzero(keep)[worst], held_rows_of, levs)
@@ -285,15 +338,12 @@ def solve_hierarchical(
             held_C = np.vstack([held_C, task.C])
             held_bound = np.concatenate([held_bound, np.maximum(task.d, task.C @ x_bar)])
             held_rows_of.append((i, start, held_C.shape[0]))
+            row_allow = np.concatenate([row_allow, np.zeros(task.n_ineq)])
         rank = 0
         if task.n_eq and nz > 0:
             V, rank = null_space(task.A @ N, tau)
             N = N @ V
-        eq_res, viol, _ = _level_residuals(task, x_bar)
-        partial.append((eq_res, viol, rank, N.shape[1], n_held, n_drop, tol_used, time.perf_counter() - t0, dx, x_bar.copy()))
-    total = time.perf_counter() - t_start
-    reports = []
-    for i, (lev, task, info) in enumerate(zip(levs, stacked, partial)):
+            eq_held.append(i)
         eq_res, viol, slack = _level_residuals(task, x_bar)
         reports.append(
             LevelReport(
@@ -305,18 +355,26 @@ def solve_hierarchical(
                 eq_residual=eq_res,
                 ineq_violation=viol,
                 slack=slack,
-                eq_residual_at_level=info[0],
-                ineq_violation_at_level=info[1],
-                rank=info[2],
-                nullspace_dim=info[3],
-                held_rows=info[4],
-                dropped_rows=info[5],
-                hold_tolerance=info[6],
-                solve_time=info[7],
-                x_partial=info[8],
-                x_global=info[9],
+                eq_residual_at_level=eq_res,
+                ineq_violation_at_level=viol,
+                rank=rank,
+                nullspace_dim=N.shape[1],
+                held_rows=n_held,
+                dropped_rows=n_drop,
+                hold_tolerance=tol_used,
+                solver=solver_used,
+                solve_time=time.perf_counter() - t0,
+                x_partial=dx,
+                x_global=x_bar.copy(),
             )
         )
+    total = time.perf_counter() - t_start
+    for rep, task in zip(reports, stacked):
+        rep.eq_residual, rep.ineq_violation, rep.slack = _level_residuals(task, x_bar)
+    for lvl, start, stop in held_rows_of:
+        reports[lvl].drift_bound = float(np.linalg.norm(row_allow[start:stop]))
+    for j in eq_held:
+        reports[j].drift_bound += eq_allow[j]
     return HierarchicalSolution(x=x_bar, levels=reports, backend=be_name, sigma=sigma, tau=tau, solve_time=total)
 
 
@@ -437,9 +495,7 @@ def solve_weighted(tasks, weights, *, backend="quadprog", sigma: float = 1e-6) -
     try:
         xi = be.solve_weighted(prob)
     except QPInfeasible as exc:
-        raise InfeasibleError(
-            f"hard tasks cannot all hold: {exc}", tasks=tuple(hard_names), backend=be_name
-        ) from None
+        raise InfeasibleError(f"hard tasks cannot all hold: {exc}", tasks=tuple(hard_names), backend=be_name) from None
     except QPFailure as exc:
         raise SolverError(str(exc), tasks=tuple(t.name for t in tasks), backend=be_name) from None
     elapsed = time.perf_counter() - t0

@@ -103,9 +103,7 @@ def level_qp_matrices(prob: LevelProblem) -> tuple[np.ndarray, np.ndarray, np.nd
     C_hat[:k, nz:] = -np.eye(k)
     C_hat[k : 2 * k, nz:] = -np.eye(k)
     C_hat[2 * k :, :nz] = prob.C_held @ N
-    d_hat = np.concatenate(
-        [prob.d - prob.C @ prob.x_bar, np.zeros(k), prob.held_bound - prob.C_held @ prob.x_bar]
-    )
+    d_hat = np.concatenate([prob.d - prob.C @ prob.x_bar, np.zeros(k), prob.held_bound - prob.C_held @ prob.x_bar])
     return Q, p, C_hat, d_hat
 
 

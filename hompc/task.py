@@ -79,9 +79,7 @@ class Task:
             missing = "d" if self.d is None else "C"
             raise TaskError(f"task {name!r}: C and d go together; {missing} is missing")
         if self.A is None and self.C is None:
-            raise TaskError(
-                f"task {name!r} is empty: give equalities (A, b), inequalities (C, d) or both"
-            )
+            raise TaskError(f"task {name!r} is empty: give equalities (A, b), inequalities (C, d) or both")
         widths = []
         for mat_name, vec_name in (("A", "b"), ("C", "d")):
             mat = getattr(self, mat_name)
@@ -97,10 +95,7 @@ class Task:
             for label, arr in ((mat_name, M), (vec_name, v)):
                 if not np.all(np.isfinite(arr)):
                     bad = int(np.size(arr) - np.count_nonzero(np.isfinite(arr)))
-                    raise TaskError(
-                        f"task {name!r}: {label} (shape {arr.shape}) has {bad} "
-                        "NaN or infinite entries"
-                    )
+                    raise TaskError(f"task {name!r}: {label} (shape {arr.shape}) has {bad} NaN or infinite entries")
             M.setflags(write=False)
             v.setflags(write=False)
             object.__setattr__(self, mat_name, M)
@@ -116,8 +111,7 @@ class Task:
             raise TaskError(f"task {name!r}: matrices disagree on the number of columns: {shapes}{extra}")
         if not ns:
             raise TaskError(
-                f"task {name!r}: cannot infer the number of variables; pass n= or give "
-                "matrices with columns"
+                f"task {name!r}: cannot infer the number of variables; pass n= or give matrices with columns"
             )
         n = ns.pop()
         object.__setattr__(self, "n", n)
@@ -180,9 +174,7 @@ class Level:
                 raise TaskError(f"level {self.name!r}: expected Task objects, got {type(t).__name__}")
         weights = tuple(float(w) for w in self.weights) if self.weights else (1.0,) * len(tasks)
         if len(weights) != len(tasks):
-            raise TaskError(
-                f"level {self.name!r}: {len(tasks)} tasks but {len(weights)} weights"
-            )
+            raise TaskError(f"level {self.name!r}: {len(tasks)} tasks but {len(weights)} weights")
         for t, w in zip(tasks, weights):
             if not np.isfinite(w) or w <= 0:
                 raise TaskError(f"level {self.name!r}: task {t.name!r} has weight {w}; need 0 < w < inf")
@@ -245,7 +237,6 @@ def as_levels(levels) -> list[Level]:
     for i, lev in enumerate(out):
         if lev.n != n0:
             raise TaskError(
-                f"level {i} ({lev.name!r}) has n={lev.n} variables but level 0 "
-                f"({out[0].name!r}) has n={n0}"
+                f"level {i} ({lev.name!r}) has n={lev.n} variables but level 0 ({out[0].name!r}) has n={n0}"
             )
     return out

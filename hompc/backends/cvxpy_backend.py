@@ -1,22 +1,25 @@
 """Modelling backend: each level written in cvxpy the way the paper states it.
 
-Where the quadprog backend assembles the matrices of eqs. (9)-(12), this one
-writes the level's problem in terms of the task itself, so that the code can
-be read against the paper line by line::
+The level QP (8) is written block by block as printed, with the two decision
+variables ``x_p`` and ``mu_p`` kept apart, so the code can be read against
+the paper line by line::
 
-    x     = x_bar + N x_p                        # eq. (4) for this level
-    cost  = 1/2 ||A_p x - b_p||^2                # eqs. (9)-(10), erratum fixed
-          + sigma/2 ||x_p||^2 + 1/2 ||mu_p||^2   # eq. (9)
-    s.t.  C_p x - d_p <= mu_p, mu_p >= 0         # eq. (11)-(12), first block
-          C_bar x <= d_bar + mu_bar (+ tol)      # eq. (11)-(12), held block
+    cost = 1/2 x_p^T (N^T A^T A N + sigma I) x_p + (N^T A^T (A x_bar - b))^T x_p
+         + 1/2 ||mu_p||^2                                     # eqs. (9)-(10)
+    s.t.   C_p N x_p - mu_p <= d_p - C_p x_bar,  mu_p >= 0     # eqs. (11)-(12), row 1
+           C_bar N x_p      <= d_bar + mu_bar - C_bar x_bar   # eqs. (11)-(12), row 2
 
-The two formulations share only the null-space recursion; agreeing on every
-level is therefore a real cross-check. The default solver under cvxpy is
+It builds these blocks itself (it does not call
+:func:`hompc.qp.level_qp_matrices`), so agreement with the quadprog backend
+checks both the code and the solver. The default solver under cvxpy is
 DAQP (a dual active-set method, exact up to round-off); any cvxpy QP solver can
-be chosen with ``CvxpyBackend(solver=...)``. Interior-point solvers (Clarabel,
-PIQP) agree only to about 1e-5 relative on these problems: in the directions
-that only ``sigma`` regularises the cost is nearly flat. Anything but an
-optimal status raises.
+be chosen with ``CvxpyBackend(solver=...)``. DAQP is run with tight
+tolerances; when it fails (it can cycle on the degenerate held rows that
+contradictory levels leave behind) the level is solved again by Clarabel,
+an interior-point method that agrees only to about 1e-5 relative on these
+problems (the cost is nearly flat in the directions only ``sigma``
+regularises). The solver actually used is ``last_solver`` and goes into each
+:class:`~hompc.hqp.LevelReport`. If both fail, :class:`QPFailure` is raised.
 
 Capabilities: any cvxpy QP solver; slower (a model is built per level).
 """
@@ -29,6 +32,10 @@ import numpy as np
 from hompc.backends import QPFailure, QPInfeasible
 from hompc.qp import LevelProblem, WeightedProblem
 
+#: DAQP's default primal tolerance (1e-6) is far looser than quadprog's round-off.
+DAQP_OPTIONS = dict(primal_tol=1e-10, dual_tol=1e-12)
+#: Settings of the fallback solvers (used when the first solver fails).
+FALLBACK_OPTIONS = {"CLARABEL": dict(tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10, max_iter=500)}
 
 
 def solve_problem(problem: cp.Problem, what: str, solver: str = "DAQP", **options) -> None:
@@ -55,27 +62,46 @@ class CvxpyBackend:
     name = "cvxpy"
     capabilities = "cvxpy model of eq. (8); DAQP by default; readable, slower"
 
-    def __init__(self, solver: str = "DAQP", **options) -> None:
+    def __init__(self, solver: str = "DAQP", fallback: str | None = "CLARABEL", **options) -> None:
         self.solver = solver
-        self.options = options
+        self.fallback = fallback
+        self.options = dict(DAQP_OPTIONS, **options) if solver == "DAQP" else options
+        self.last_solver = ""
 
     def _solve(self, problem: cp.Problem, what: str) -> None:
-        solve_problem(problem, what, self.solver, **self.options)
+        try:
+            solve_problem(problem, what, self.solver, **self.options)
+            self.last_solver = self.solver
+        except QPFailure as first:
+            if not self.fallback:
+                raise
+            try:
+                solve_problem(problem, what, self.fallback, **FALLBACK_OPTIONS.get(self.fallback, {}))
+            except QPFailure as second:
+                # keep "infeasible" if the first solver said so: the solver layer
+                # then retries with a wider hold margin
+                raise type(first)(f"{first}; fallback: {second}") from None
+            self.last_solver = self.fallback
 
     def solve_level(self, prob: LevelProblem) -> tuple[np.ndarray, np.ndarray]:
+        N, x_bar = prob.N, prob.x_bar
+        A_p, b_p, C_p, d_p = prob.A, prob.b, prob.C, prob.d
+        C_bar, bound = prob.C_held, prob.held_bound  # bound = d_bar + mu_bar* (+ tol), eq. (13)
         x_p = cp.Variable(prob.nz, name="x_p")
-        x = prob.x_bar + prob.N @ x_p
-        cost = 0.5 * prob.sigma * cp.sum_squares(x_p)
+        # eq. (9), x block: N^T A^T A N + sigma I;  eq. (10), erratum fixed: N^T A^T (A x_bar - b)
+        Q_x = N.T @ A_p.T @ A_p @ N + prob.sigma * np.eye(prob.nz)
+        p_x = N.T @ A_p.T @ (A_p @ x_bar - b_p)
+        cost = 0.5 * cp.quad_form(x_p, cp.psd_wrap(0.5 * (Q_x + Q_x.T))) + p_x @ x_p
         constraints = []
-        if prob.A.shape[0]:
-            cost += 0.5 * cp.sum_squares(prob.A @ x - prob.b)
         mu_p = None
         if prob.k:
             mu_p = cp.Variable(prob.k, name="mu_p")
-            cost += 0.5 * cp.sum_squares(mu_p)
-            constraints += [prob.C @ x - prob.d <= mu_p, mu_p >= 0]
-        if prob.C_held.shape[0]:
-            constraints.append(prob.C_held @ x <= prob.held_bound)
+            cost += 0.5 * cp.sum_squares(mu_p)  # eq. (9), slack block: I
+            # eqs. (11)-(12), first block row: C_p N x_p - mu_p <= d_p - C_p x_bar
+            constraints += [C_p @ N @ x_p - mu_p <= d_p - C_p @ x_bar, mu_p >= 0]
+        if C_bar.shape[0]:
+            # eqs. (11)-(12), second block row: C_bar N x_p <= d_bar + mu_bar - C_bar x_bar
+            constraints.append(C_bar @ N @ x_p <= bound - C_bar @ x_bar)
         self._solve(cp.Problem(cp.Minimize(cost), constraints), f"level {prob.index} ({prob.name!r})")
         mu = np.asarray(mu_p.value, dtype=float) if mu_p is not None else np.zeros(0)
         return np.asarray(x_p.value, dtype=float), mu

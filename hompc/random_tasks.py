@@ -1,4 +1,17 @@
-"""Random hierarchies for the property tests (shared by several test modules)."""
+"""Random hierarchies that stress a strict-priority solver.
+
+Used by the property tests and by ``python -m hompc check``. A hierarchy is
+described by a :class:`Spec` (number of variables, the kind of each level, a
+seed); :func:`build` turns it into tasks. Kinds:
+
+* ``eq``: 1-3 random equality rows; ``ineq``: 1-4 random inequality rows;
+* ``both``: equalities and inequalities in one task;
+* ``empty``: a task with zero rows;
+* ``rank_deficient``: 2-4 equality rows of rank 1-2;
+* ``conflict``: the rows of an earlier equality level with another target
+  (an inequality level when there is none yet);
+* ``contradictory``: ``c x <= d`` together with ``c x >= d + gap``.
+"""
 
 from __future__ import annotations
 
@@ -6,7 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hompc import Task
+from hompc.task import Task
+
+__all__ = ["KINDS", "Spec", "build", "random_spec"]
 
 KINDS = ("eq", "ineq", "both", "empty", "rank_deficient", "conflict", "contradictory")
 
@@ -52,7 +67,9 @@ def build(spec: Spec) -> list[Task]:
             A = rng.normal(size=(int(rng.integers(1, 3)), n))
             C = rng.normal(size=(int(rng.integers(1, 4)), n))
             tasks.append(
-                Task(A=A, b=rng.normal(scale=3, size=A.shape[0]), C=C, d=rng.normal(scale=2, size=C.shape[0]), name=name)
+                Task(
+                    A=A, b=rng.normal(scale=3, size=A.shape[0]), C=C, d=rng.normal(scale=2, size=C.shape[0]), name=name
+                )
             )
         elif kind == "empty":
             tasks.append(Task(A=np.zeros((0, n)), b=np.zeros(0), name=name))
@@ -61,3 +78,10 @@ def build(spec: Spec) -> list[Task]:
         if tasks[-1].n_eq:
             eq_pool.append(np.asarray(tasks[-1].A))
     return tasks
+
+
+def random_spec(rng: np.random.Generator, max_n: int = 8, max_levels: int = 20) -> Spec:
+    """Draw a :class:`Spec` with 1..max_n variables and 1..max_levels levels."""
+    n = int(rng.integers(1, max_n + 1))
+    m = int(rng.integers(1, max_levels + 1))
+    return Spec(n, tuple(str(k) for k in rng.choice(KINDS, size=m)), int(rng.integers(1 << 30)))

@@ -1,0 +1,84 @@
+"""Property tests over random hierarchies: strict priority holds for every backend.
+
+The hierarchies come from :mod:`hompc.random_tasks`: 1-8 variables, 1-20
+levels drawn from conflicting, rank-deficient, contradictory, inequality-only
+and empty kinds. Hypothesis draws the structure; a seed draws the numbers.
+"""
+
+import os
+
+import numpy as np
+from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import strategies as st
+
+from hompc import solve_hierarchical
+from hompc.check import compare_levels, level_disagreement, sigma_limit, solution_scale, solve_lexicographic
+from hompc.random_tasks import KINDS, Spec, build
+
+settings.register_profile(
+    "ci", max_examples=300, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
+)
+settings.register_profile("explore", max_examples=2000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile(os.environ.get("HOMPC_HYPOTHESIS_PROFILE", "ci"))
+
+specs = st.builds(
+    Spec,
+    n=st.integers(1, 8),
+    kinds=st.lists(st.sampled_from(KINDS), min_size=1, max_size=20).map(tuple),
+    seed=st.integers(0, 2**31 - 1),
+)
+
+
+@given(specs)
+def test_backends_agree_on_every_level(spec):
+    """quadprog (matrices of eqs. 9-12) and cvxpy (the level written out) give the same per-level residuals."""
+    tasks = build(spec)
+    a = solve_hierarchical(tasks, backend="quadprog")
+    b = solve_hierarchical(tasks, backend="cvxpy")
+    gap = level_disagreement(a, b)
+    assert gap <= 1e-6, f"backends disagree by {gap:.3g} (relative) on {spec}"
+
+
+@given(specs)
+def test_matches_explicit_lexicographic_reference(spec):
+    """Solving level after level with explicit constraints (no null space) gives the same residuals."""
+    tasks = build(spec)
+    lim = sigma_limit(tasks)
+    assume(lim is not None)  # the sigma -> 0 limit is not reached (a level optimum lies far away)
+    _, ref = solve_lexicographic(tasks)
+    gap = float(compare_levels(lim, ref).max()) / solution_scale(lim)
+    assert gap <= 1e-5, f"hierarchical and reference differ by {gap:.3g} (relative) on {spec}"
+
+
+@given(specs, st.sampled_from(["quadprog", "cvxpy"]))
+def test_lower_levels_never_degrade_higher_ones(spec, backend):
+    """No level's residual worsens after it is solved beyond the bound the algorithm guarantees."""
+    sol = solve_hierarchical(build(spec), backend=backend)
+    sol.check_priority()
+    assert sol.priority_drift() <= 1e-7 * solution_scale(sol)
+
+
+@given(specs, st.integers(1, 19))
+def test_appending_levels_leaves_the_prefix_as_it_was(spec, cut):
+    """Solving only the first k levels gives the same residuals for them as solving all levels."""
+    tasks = build(spec)
+    cut = min(cut, len(tasks))
+    full = solve_hierarchical(tasks)
+    head = solve_hierarchical(tasks[:cut])
+    for h, f in zip(head.levels, full.levels):
+        np.testing.assert_allclose(h.x_global, f.x_global, rtol=0, atol=0)
+        assert f.eq_residual - h.eq_residual <= f.drift_bound + 1e-12 * solution_scale(full)
+        assert f.ineq_violation - h.ineq_violation <= f.drift_bound + 1e-12 * solution_scale(full)
+
+
+@given(specs)
+def test_every_level_report_is_consistent(spec):
+    """Reports match the tasks: slack = max(Cx - d, 0), null-space dimension never grows, rank adds up."""
+    tasks = build(spec)
+    sol = solve_hierarchical(tasks)
+    dims = [spec.n] + [r.nullspace_dim for r in sol.levels]
+    assert all(a >= b for a, b in zip(dims, dims[1:]))
+    for t, r in zip(tasks, sol.levels):
+        np.testing.assert_array_equal(r.slack, t.ineq_violation(sol.x))
+        assert r.eq_residual == np.linalg.norm(t.eq_residual(sol.x))
+        assert dims[r.index] - r.rank == r.nullspace_dim
