@@ -36,7 +36,11 @@ def test_backends_agree_on_every_level(spec):
     a = solve_hierarchical(tasks, backend="quadprog")
     b = solve_hierarchical(tasks, backend="cvxpy")
     gap = level_disagreement(a, b)
-    assert gap <= 1e-6, f"backends disagree by {gap:.3g} (relative) on {spec}"
+    # Active-set answers agree to round-off; a level that needed the interior-point
+    # fallback (see hompc.backends.cvxpy_backend) is accurate to about 1e-5 only.
+    used_ipm = any(r.solver == "CLARABEL" for r in b.levels)
+    tol = 1e-4 if used_ipm else 1e-6
+    assert gap <= tol, f"backends disagree by {gap:.3g} (relative) on {spec}; solvers {[r.solver for r in b.levels]}"
 
 
 @given(specs)

@@ -11,15 +11,21 @@ the paper line by line::
 
 It builds these blocks itself (it does not call
 :func:`hompc.qp.level_qp_matrices`), so agreement with the quadprog backend
-checks both the code and the solver. The default solver under cvxpy is
-DAQP (a dual active-set method, exact up to round-off); any cvxpy QP solver can
-be chosen with ``CvxpyBackend(solver=...)``. DAQP is run with tight
-tolerances; when it fails (it can cycle on the degenerate held rows that
-contradictory levels leave behind) the level is solved again by Clarabel,
-an interior-point method that agrees only to about 1e-5 relative on these
-problems (the cost is nearly flat in the directions only ``sigma``
-regularises). The solver actually used is ``last_solver`` and goes into each
-:class:`~hompc.hqp.LevelReport`. If both fail, :class:`QPFailure` is raised.
+checks both the code and the solver.
+
+Solvers. cvxpy hands the QP to a chain of solvers, first to last, and keeps
+the first answer that has an optimal status *and* satisfies the constraints
+to 1e-9 (relative): DAQP (dual active set, exact up to round-off) with tight
+tolerances, DAQP with its default tolerances, then Clarabel (interior point)
+with tight tolerances (if no answer is that feasible, the most feasible one
+within 1e-7 is taken, the margin the solver layer allows). DAQP can cycle on the degenerate sets of held rows
+that contradictory levels leave behind; Clarabel then answers, agreeing with
+the active-set solvers to about 1e-5 relative on these problems (the cost is
+nearly flat in the directions only ``sigma`` regularises). The solver that
+answered is ``last_solver`` and goes into each
+:class:`~hompc.hqp.LevelReport`. If every solver fails, :class:`QPFailure`
+(or :class:`QPInfeasible`, if the first solver called the QP infeasible) is
+raised. Pass ``chain=[(name, options), ...]`` to choose others.
 
 Capabilities: any cvxpy QP solver; slower (a model is built per level).
 """
@@ -32,10 +38,18 @@ import numpy as np
 from hompc.backends import QPFailure, QPInfeasible
 from hompc.qp import LevelProblem, WeightedProblem
 
-#: DAQP's default primal tolerance (1e-6) is far looser than quadprog's round-off.
-DAQP_OPTIONS = dict(primal_tol=1e-10, dual_tol=1e-12)
-#: Settings of the fallback solvers (used when the first solver fails).
-FALLBACK_OPTIONS = {"CLARABEL": dict(tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10, max_iter=500)}
+#: The default solver chain: (cvxpy solver name, options), tried in order.
+DEFAULT_CHAIN: tuple[tuple[str, dict], ...] = (
+    ("DAQP", dict(primal_tol=1e-10, dual_tol=1e-12)),
+    ("DAQP", {}),
+    ("CLARABEL", dict(tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10, max_iter=500)),
+)
+
+#: An answer this feasible (relative) is taken at once.
+ACCEPT_TOL = 1e-9
+#: Failing that, the most feasible answer of the chain is taken if it is within this
+#: (the margin the solver layer allows on held rows beyond the hold tolerance).
+LAST_RESORT_TOL = 1e-7
 
 
 def solve_problem(problem: cp.Problem, what: str, solver: str = "DAQP", **options) -> None:
@@ -51,37 +65,54 @@ def solve_problem(problem: cp.Problem, what: str, solver: str = "DAQP", **option
         raise QPFailure(f"cvxpy/{solver}: {what} ended with status {status!r}")
 
 
+def _violation(G: np.ndarray, h: np.ndarray, v: np.ndarray) -> float:
+    """Largest relative violation of ``G v <= h``."""
+    if G.shape[0] == 0:
+        return 0.0
+    return float(np.max((G @ v - h) / np.maximum(1.0, np.abs(h))))
+
+
 class CvxpyBackend:
     """The level QP (8) written as in the paper, solved through cvxpy.
 
     Args:
-        solver: a cvxpy QP solver name (default ``"DAQP"``).
-        **options: passed to ``Problem.solve``.
+        chain: ``[(solver name, options), ...]`` tried in order (default
+            :data:`DEFAULT_CHAIN`).
     """
 
     name = "cvxpy"
-    capabilities = "cvxpy model of eq. (8); DAQP by default; readable, slower"
+    capabilities = "cvxpy model of eq. (8); DAQP then Clarabel; readable, slower"
 
-    def __init__(self, solver: str = "DAQP", fallback: str | None = "CLARABEL", **options) -> None:
-        self.solver = solver
-        self.fallback = fallback
-        self.options = dict(DAQP_OPTIONS, **options) if solver == "DAQP" else options
+    def __init__(self, chain=DEFAULT_CHAIN) -> None:
+        self.chain = tuple(chain)
+        if not self.chain:
+            raise ValueError("CvxpyBackend needs at least one solver in its chain")
         self.last_solver = ""
 
-    def _solve(self, problem: cp.Problem, what: str) -> None:
-        try:
-            solve_problem(problem, what, self.solver, **self.options)
-            self.last_solver = self.solver
-        except QPFailure as first:
-            if not self.fallback:
-                raise
+    def _solve(self, problem: cp.Problem, what: str, check) -> None:
+        """Run the chain; ``check()`` returns the relative violation of the answer."""
+        errors: list[QPFailure] = []
+        best = None  # (violation, solver, values)
+        for solver, options in self.chain:
             try:
-                solve_problem(problem, what, self.fallback, **FALLBACK_OPTIONS.get(self.fallback, {}))
-            except QPFailure as second:
-                # keep "infeasible" if the first solver said so: the solver layer
-                # then retries with a wider hold margin
-                raise type(first)(f"{first}; fallback: {second}") from None
-            self.last_solver = self.fallback
+                solve_problem(problem, what, solver, **options)
+            except QPFailure as exc:
+                errors.append(exc)
+                continue
+            worst = check()
+            if worst <= ACCEPT_TOL:
+                self.last_solver = solver
+                return
+            errors.append(QPFailure(f"cvxpy/{solver}: answer violates its constraints by {worst:.2g} (relative)"))
+            if best is None or worst < best[0]:
+                best = (worst, solver, [v.value.copy() for v in problem.variables()])
+        if best is not None and best[0] <= LAST_RESORT_TOL:
+            for var, value in zip(problem.variables(), best[2]):
+                var.value = value
+            self.last_solver = best[1]
+            return
+        kind = type(errors[0]) if isinstance(errors[0], QPInfeasible) else QPFailure
+        raise kind("; ".join(str(e) for e in errors))
 
     def solve_level(self, prob: LevelProblem) -> tuple[np.ndarray, np.ndarray]:
         N, x_bar = prob.N, prob.x_bar
@@ -99,10 +130,20 @@ class CvxpyBackend:
             cost += 0.5 * cp.sum_squares(mu_p)  # eq. (9), slack block: I
             # eqs. (11)-(12), first block row: C_p N x_p - mu_p <= d_p - C_p x_bar
             constraints += [C_p @ N @ x_p - mu_p <= d_p - C_p @ x_bar, mu_p >= 0]
+        held_G, held_h = C_bar @ N, bound - C_bar @ x_bar
         if C_bar.shape[0]:
             # eqs. (11)-(12), second block row: C_bar N x_p <= d_bar + mu_bar - C_bar x_bar
-            constraints.append(C_bar @ N @ x_p <= bound - C_bar @ x_bar)
-        self._solve(cp.Problem(cp.Minimize(cost), constraints), f"level {prob.index} ({prob.name!r})")
+            constraints.append(held_G @ x_p <= held_h)
+
+        def check() -> float:
+            z = np.asarray(x_p.value, dtype=float)
+            worst = _violation(held_G, held_h, z)
+            if mu_p is not None:
+                mu = np.asarray(mu_p.value, dtype=float)
+                worst = max(worst, _violation(C_p @ N, d_p - C_p @ x_bar + mu, z), float(np.max(-mu, initial=0.0)))
+            return worst
+
+        self._solve(cp.Problem(cp.Minimize(cost), constraints), f"level {prob.index} ({prob.name!r})", check)
         mu = np.asarray(mu_p.value, dtype=float) if mu_p is not None else np.zeros(0)
         return np.asarray(x_p.value, dtype=float), mu
 
@@ -112,7 +153,6 @@ class CvxpyBackend:
         if prob.A_soft.shape[0]:
             cost += 0.5 * cp.sum_squares(prob.A_soft @ x - prob.b_soft)
         constraints = []
-        w_val = np.zeros(0)
         w = None
         if prob.k:
             w = cp.Variable(prob.k, name="w")
@@ -122,7 +162,15 @@ class CvxpyBackend:
             constraints.append(prob.A_hard @ x == prob.b_hard)
         if prob.C_hard.shape[0]:
             constraints.append(prob.C_hard @ x <= prob.d_hard)
-        self._solve(cp.Problem(cp.Minimize(cost), constraints), "the weighted QP")
-        if w is not None:
-            w_val = np.asarray(w.value, dtype=float)
+
+        def check() -> float:
+            xv = np.asarray(x.value, dtype=float)
+            worst = _violation(prob.C_hard, prob.d_hard, xv)
+            if prob.A_hard.shape[0]:
+                eq = np.abs(prob.A_hard @ xv - prob.b_hard) / np.maximum(1.0, np.abs(prob.b_hard))
+                worst = max(worst, float(eq.max()))
+            return worst
+
+        self._solve(cp.Problem(cp.Minimize(cost), constraints), "the weighted QP", check)
+        w_val = np.asarray(w.value, dtype=float) if w is not None else np.zeros(0)
         return np.concatenate([np.asarray(x.value, dtype=float), w_val])
