@@ -15,7 +15,7 @@ FIGURES_DIR ?= figures
 
 help:
 	@echo "make book     build the HTML book (runs every notebook) -> book/_build/html/index.html"
-	@echo "make test     unit and property tests, then every notebook (pytest --nbmake)"
+	@echo "make test     unit and property tests, every notebook (pytest --nbmake), the book, a browser check"
 	@echo "make figures  regenerate the paper's figures and tables into $(FIGURES_DIR)/"
 	@echo "make lab      open the notebooks in JupyterLab"
 	@echo "make lint     ruff check + format check"
@@ -34,12 +34,15 @@ $(STAMP): environment-lock.txt pyproject.toml
 	@$(BIN)/python -c "import hompc, casadi, cvxpy, quadprog" || { echo "environment is incomplete"; exit 1; }
 	@touch $(STAMP)
 
+# Unit, property and claim tests; every notebook; the book with -W; the book in a browser.
 test: env
-	$(BIN)/python -m pytest tests
+	$(BIN)/python -m pytest tests --ignore=tests/browser
 	$(BIN)/python -m pytest --nbmake --nbmake-timeout=1800 notebooks
+	$(MAKE) --no-print-directory book
+	$(BIN)/python -m pytest tests/browser
 
 unit: env
-	$(BIN)/python -m pytest tests
+	$(BIN)/python -m pytest tests --ignore=tests/browser
 
 notebooks: env
 	$(BIN)/python -m pytest --nbmake --nbmake-timeout=1800 notebooks
