@@ -7,7 +7,6 @@ STAMP := $(VENV)/.lock-installed
 export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
-export MPLBACKEND ?= Agg
 export PYDEVD_DISABLE_FILE_VALIDATION ?= 1
 FIGURES_DIR ?= figures
 

@@ -6,7 +6,9 @@ Optimization", IEEE RA-L 10(6), 2025.
 
 The core API::
 
-    from hompc import Task, Level, solve_hierarchical, solve_weighted
+    from hompc import Task, Level, solve_hierarchical, solve_weighted   # eqs. (3)-(13)
+    from hompc import HOMPC, Unicycle, Omnidirectional, simulate        # Section III-B
+    from hompc.tasks import CollisionAvoidance, Goal, InputMinimisation  # Section IV
 """
 
 from hompc.backends import available_backends, register_backend
@@ -19,6 +21,9 @@ from hompc.hqp import (
     solve_hierarchical,
     solve_weighted,
 )
+from hompc.models import Omnidirectional, RobotModel, Unicycle
+from hompc.mpc import HOMPC, TaskLevel
+from hompc.sim import simulate
 from hompc.task import Level, Task
 
 __version__ = "0.1.0"
@@ -38,4 +43,11 @@ __all__ = [
     "InfeasibleError",
     "available_backends",
     "register_backend",
+    # HO-MPC layer (Section III-B): robot models, the controller, closed-loop simulation
+    "RobotModel",
+    "Unicycle",
+    "Omnidirectional",
+    "HOMPC",
+    "TaskLevel",
+    "simulate",
 ]

@@ -1,0 +1,277 @@
+"""The linearisation point of one MPC step: nominal trajectory and Jacobians.
+
+The HO-MPC of Section III-B linearises every task around a *nominal
+trajectory* ``(s_bar_{i,0..nc}, u_bar_{i,0..nc-1})`` of every robot: by
+default the previous plan's inputs shifted by one step and rolled out through
+the discrete model from the measured state ``s_bar_{i,0}``. A
+:class:`LinearisationPoint` holds that trajectory together with everything the
+tasks need to write their rows: the dynamics Jacobians ``A_{i,k}, B_{i,k}``
+(eq. 2), the shooting defects, the planar positions and velocities with their
+Jacobians, the last applied inputs (for the first rate-limit step) and the
+optimisation-vector :class:`~hompc.layout.Layout`.
+
+Everything is computed per robot type with one mapped CasADi call
+(:meth:`~hompc.models.RobotModel.linearise_rollout`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from hompc.errors import TaskError
+from hompc.layout import Layout
+
+__all__ = ["GroupPoint", "LinearisationPoint", "Plan"]
+
+
+@dataclass
+class GroupPoint:
+    """Nominal trajectory and Jacobians of the ``m`` robots of one type.
+
+    Shapes (``nc`` steps, ``ns`` states, ``nu`` inputs): ``states`` (m, nc+1, ns),
+    ``inputs`` (m, nc, nu), ``next_states`` (m, nc, ns) ``= F(s_bar_k, u_bar_k)``,
+    ``A`` (m, nc, ns, ns), ``B`` (m, nc, ns, nu), ``velocity`` (m, nc, 2) and its
+    Jacobians ``velocity_ds`` (m, nc, 2, ns), ``velocity_du`` (m, nc, 2, nu).
+    """
+
+    robots: np.ndarray
+    states: np.ndarray
+    inputs: np.ndarray
+    next_states: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
+    velocity: np.ndarray
+    velocity_ds: np.ndarray
+    velocity_du: np.ndarray
+
+    @property
+    def defects(self) -> np.ndarray:
+        """Shooting gaps ``F(s_bar_k, u_bar_k) - s_bar_{k+1}``, (m, nc, ns); zero for a rollout."""
+        return self.next_states - self.states[:, 1:]
+
+
+@dataclass
+class Plan:
+    """States and inputs of every robot over the horizon.
+
+    Attributes:
+        states: per robot, (nc+1, ns_i) states ``s_0..s_nc``.
+        inputs: per robot, (nc, nu_i) inputs ``u_0..u_{nc-1}``.
+    """
+
+    states: list[np.ndarray]
+    inputs: list[np.ndarray]
+
+
+@dataclass
+class LinearisationPoint:
+    """Everything a task needs to write its rows at one control step.
+
+    Attributes:
+        layout: the optimisation-vector layout.
+        dt: control period in seconds.
+        time: time of the measured state in seconds.
+        groups: one :class:`GroupPoint` per robot type, in ``layout.groups`` order.
+        positions: (n_r, nc+1, 2) nominal positions ``r_bar_{i,k}`` (NaN for
+            robots without a position); ``positions[:, 0]`` are the measured ones.
+        velocities: (n_r, nc, 2) nominal planar velocities.
+        last_inputs: per robot, the input applied at the previous step (nu_i,),
+            or ``None`` before the first step.
+    """
+
+    layout: Layout
+    dt: float
+    time: float
+    groups: list[GroupPoint]
+    positions: np.ndarray = field(repr=False)
+    velocities: np.ndarray = field(repr=False)
+    last_inputs: list[np.ndarray | None] = field(repr=False)
+
+    @classmethod
+    def rollout(
+        cls,
+        layout: Layout,
+        measured_states: Sequence,
+        nominal_inputs: Sequence,
+        dt: float,
+        *,
+        time: float = 0.0,
+        last_inputs: Sequence | None = None,
+    ) -> LinearisationPoint:
+        """Roll ``nominal_inputs`` out from ``measured_states`` and linearise along it.
+
+        Args:
+            layout: the fleet and horizon.
+            measured_states: per robot, the state (ns_i,).
+            nominal_inputs: per robot, (nc, nu_i) inputs ``u_bar_0..u_bar_{nc-1}``.
+            dt: control period in seconds.
+            time: time stamp of the measurement.
+            last_inputs: per robot, the last applied input (or ``None``).
+        """
+        states = check_states(layout, measured_states)
+        inputs = _check_inputs(layout, nominal_inputs)
+        groups = []
+        for group in layout.groups:
+            idx = group.robots
+            out = group.model.linearise_rollout(
+                np.stack([states[i] for i in idx]), np.stack([inputs[i] for i in idx]), dt
+            )
+            groups.append(GroupPoint(robots=idx, inputs=np.stack([inputs[i] for i in idx]), **out))
+        return cls._assemble(layout, groups, dt, time, last_inputs)
+
+    @classmethod
+    def along(
+        cls,
+        layout: Layout,
+        nominal_states: Sequence,
+        nominal_inputs: Sequence,
+        dt: float,
+        *,
+        time: float = 0.0,
+        last_inputs: Sequence | None = None,
+    ) -> LinearisationPoint:
+        """Linearise along a given nominal trajectory (multiple shooting allows gaps).
+
+        Args:
+            nominal_states: per robot, (nc+1, ns_i); row 0 is the measured state.
+            nominal_inputs: per robot, (nc, nu_i).
+        """
+        nc = layout.horizon
+        if len(nominal_states) != layout.n_robots:
+            raise TaskError(f"{len(nominal_states)} nominal state trajectories for {layout.n_robots} robots")
+        S = []
+        for i, (model, traj) in enumerate(zip(layout.fleet, nominal_states)):
+            arr = np.asarray(traj, dtype=float)
+            if arr.shape != (nc + 1, model.n_states):
+                raise TaskError(
+                    f"robot {i} ({model.name}): nominal states need shape ({nc + 1}, {model.n_states}), got {arr.shape}"
+                )
+            S.append(arr)
+        inputs = _check_inputs(layout, nominal_inputs)
+        check_states(layout, [s[0] for s in S])
+        groups = []
+        for group in layout.groups:
+            idx = group.robots
+            out = group.model.linearise_along(np.stack([S[i] for i in idx]), np.stack([inputs[i] for i in idx]), dt)
+            groups.append(GroupPoint(robots=idx, inputs=np.stack([inputs[i] for i in idx]), **out))
+        return cls._assemble(layout, groups, dt, time, last_inputs)
+
+    @classmethod
+    def _assemble(cls, layout, groups, dt, time, last_inputs) -> LinearisationPoint:
+        nr, nc = layout.n_robots, layout.horizon
+        positions = np.full((nr, nc + 1, 2), np.nan)
+        velocities = np.full((nr, nc, 2), np.nan)
+        for group, gp in zip(layout.groups, groups):
+            if group.model.position is not None:
+                positions[gp.robots] = gp.states[:, :, list(group.model.position)]
+                velocities[gp.robots] = gp.velocity
+        if last_inputs is None:
+            last = [None] * nr
+        else:
+            if len(last_inputs) != nr:
+                raise TaskError(f"{len(last_inputs)} last inputs for {nr} robots")
+            last = []
+            for i, (model, u) in enumerate(zip(layout.fleet, last_inputs)):
+                if u is None:
+                    last.append(None)
+                    continue
+                arr = np.asarray(u, dtype=float).reshape(-1)
+                if arr.shape != (model.n_inputs,):
+                    raise TaskError(
+                        f"robot {i} ({model.name}): last input has shape {arr.shape}, expected ({model.n_inputs},)"
+                    )
+                last.append(arr)
+        return cls(
+            layout=layout,
+            dt=float(dt),
+            time=float(time),
+            groups=groups,
+            positions=positions,
+            velocities=velocities,
+            last_inputs=last,
+        )
+
+    # -- per-robot views -----------------------------------------------------------
+    def group_point(self, robot: int) -> tuple[GroupPoint, int]:
+        """The group of ``robot`` and its slot in the group's arrays."""
+        return self.groups[self.layout.group_of[robot]], int(self.layout.slot_of[robot])
+
+    def states(self, robot: int) -> np.ndarray:
+        """Nominal states of one robot, (nc+1, ns)."""
+        gp, a = self.group_point(robot)
+        return gp.states[a]
+
+    def inputs(self, robot: int) -> np.ndarray:
+        """Nominal inputs of one robot, (nc, nu)."""
+        gp, a = self.group_point(robot)
+        return gp.inputs[a]
+
+    @property
+    def measured_states(self) -> list[np.ndarray]:
+        """The fixed states ``s_{i,0}``."""
+        return [self.states(i) for i in range(self.layout.n_robots)]
+
+    @property
+    def nominal(self) -> Plan:
+        """The nominal trajectory as a :class:`Plan`."""
+        nr = self.layout.n_robots
+        return Plan([self.states(i).copy() for i in range(nr)], [self.inputs(i).copy() for i in range(nr)])
+
+    def plan(self, x: np.ndarray) -> Plan:
+        """States and inputs ``s_bar + s~``, ``u_bar + u~`` for a solution ``x`` (n,)."""
+        x = np.asarray(x, dtype=float).reshape(-1)
+        lay = self.layout
+        if x.shape != (lay.n,):
+            raise TaskError(f"solution has shape {x.shape}, the layout needs ({lay.n},)")
+        states, inputs = [], []
+        for i in range(lay.n_robots):
+            s = self.states(i).copy()
+            s[1:] += x[lay.state_columns(i)[0]]
+            u = self.inputs(i) + x[lay.input_columns(i)[0]]
+            states.append(s)
+            inputs.append(u)
+        return Plan(states, inputs)
+
+
+def check_states(layout: Layout, states) -> list[np.ndarray]:
+    """Validate measured states: one finite (ns_i,) vector per robot."""
+    if isinstance(states, np.ndarray) and states.ndim == 2 and len(set(layout.n_states.tolist())) == 1:
+        states = list(states)
+    if isinstance(states, np.ndarray) and states.ndim != 2:
+        raise TaskError(f"states must be one vector per robot; got an array of shape {states.shape}")
+    states = list(states)
+    if len(states) != layout.n_robots:
+        raise TaskError(f"got {len(states)} states for a fleet of {layout.n_robots} robots")
+    out = []
+    for i, (model, s) in enumerate(zip(layout.fleet, states)):
+        arr = np.asarray(s, dtype=float).reshape(-1)
+        if arr.shape != (model.n_states,):
+            raise TaskError(
+                f"robot {i} ({model.name}): state has {arr.size} entries, expected {model.n_states} "
+                f"({', '.join(model.state_names)})"
+            )
+        if not np.all(np.isfinite(arr)):
+            raise TaskError(f"robot {i} ({model.name}): state {arr} has NaN or infinite entries")
+        out.append(arr)
+    return out
+
+
+def _check_inputs(layout: Layout, inputs) -> list[np.ndarray]:
+    inputs = list(inputs)
+    nc = layout.horizon
+    if len(inputs) != layout.n_robots:
+        raise TaskError(f"got {len(inputs)} nominal input sequences for {layout.n_robots} robots")
+    out = []
+    for i, (model, u) in enumerate(zip(layout.fleet, inputs)):
+        arr = np.asarray(u, dtype=float)
+        if arr.shape != (nc, model.n_inputs):
+            raise TaskError(
+                f"robot {i} ({model.name}): nominal inputs need shape ({nc}, {model.n_inputs}), got {arr.shape}"
+            )
+        if not np.all(np.isfinite(arr)):
+            raise TaskError(f"robot {i} ({model.name}): nominal inputs have NaN or infinite entries")
+        out.append(arr)
+    return out

@@ -1,0 +1,81 @@
+"""Centroid velocity reference (Section V-B2): the fleet's mean velocity follows ``v_r``."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from hompc.errors import TaskError
+from hompc.linearisation import LinearisationPoint
+from hompc.task import Task
+from hompc.tasks.base import FleetTask, group_slots, scatter
+
+__all__ = ["CentroidVelocity"]
+
+
+class CentroidVelocity(FleetTask):
+    """Mean planar velocity of the selected robots equals ``v_r``, as equalities.
+
+    The velocity of robot ``i`` is ``v_i = f_i(s_i, u_i)[position]`` (for an
+    omnidirectional robot ``u`` itself, for a unicycle ``v (cos theta, sin theta)``),
+    linearised along the nominal trajectory. For every input step ``k``::
+
+        1/m sum_i (dv_i/ds s~_{i,k} + dv_i/du u~_{i,k}) = v_r - 1/m sum_i v_bar_{i,k}
+
+    with ``s~_{i,0} = 0``. It is the velocity of the fleet centroid: one task
+    on the fleet as a whole (a sum over robots), two rows per step.
+
+    Args:
+        velocity: ``v_r`` (2,) [m/s]. Mutable: ``task.velocity = ...``.
+        robots, steps, name: see :class:`~hompc.tasks.base.FleetTask`.
+
+    Shapes: ``A`` in R^{2q x n}, ``b`` in R^{2q}.
+    """
+
+    step_kind = "input"
+    needs_position = True
+    default_name = "centroid velocity"
+
+    def __init__(self, velocity=(1.0, 0.0), *, robots=None, steps=None, name: str | None = None) -> None:
+        super().__init__(robots=robots, steps=steps, name=name)
+        v = np.asarray(velocity, dtype=float)
+        if v.shape != (2,) or not np.all(np.isfinite(v)):
+            raise TaskError(f"task {self.name!r}: velocity must be a finite (2,) vector, got {velocity!r}")
+        self.velocity = v
+
+    def rows(self, point: LinearisationPoint) -> Task:
+        lay = point.layout
+        selected = self.select_robots(lay.fleet)
+        steps = self.select_steps(lay.horizon)
+        m, q = selected.size, steps.size
+        rows_all, cols_all, vals_all = [], [], []
+        # rows: (step index, axis) -> 2 * s + c
+        row_of = (2 * np.arange(q))[:, None] + np.arange(2)[None]  # (q, 2)
+        for gp in point.groups:
+            slots = group_slots(gp.robots, selected, lay.n_robots)
+            if slots.size == 0:
+                continue
+            robots = gp.robots[slots]
+            scols = lay.state_columns(robots)  # (g, nc, ns): s~_{1..nc}
+            ucols = lay.input_columns(robots)  # (g, nc, nu)
+            ns = scols.shape[2]
+            prev = np.concatenate([np.full((robots.size, 1, ns), -1), scols[:, :-1]], axis=1)  # s~_k, k = 0..nc-1
+            Vs = gp.velocity_ds[slots][:, steps] / m  # (g, q, 2, ns)
+            Vu = gp.velocity_du[slots][:, steps] / m  # (g, q, 2, nu)
+            rows_all += [
+                np.broadcast_to(row_of[None, :, :, None], Vs.shape),
+                np.broadcast_to(row_of[None, :, :, None], Vu.shape),
+            ]
+            cols_all += [
+                np.broadcast_to(prev[:, steps][:, :, None, :], Vs.shape),
+                np.broadcast_to(ucols[:, steps][:, :, None, :], Vu.shape),
+            ]
+            vals_all += [Vs, Vu]
+        A = scatter(
+            2 * q,
+            lay.n,
+            np.concatenate([r.ravel() for r in rows_all]),
+            np.concatenate([c.ravel() for c in cols_all]),
+            np.concatenate([v.ravel() for v in vals_all]),
+        )
+        mean_v = point.velocities[selected][:, steps].mean(axis=0)  # (q, 2)
+        return Task(A=A, b=(self.velocity[None] - mean_v).ravel(), name=self.name)

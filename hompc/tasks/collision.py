@@ -1,0 +1,191 @@
+"""Obstacle avoidance, eq. (19), and inter-robot collision avoidance, eq. (20).
+
+Both keep a distance: ``g(r) = ||r - r_o||^2 >= d_s^2``. Linearising the convex
+``g`` at the nominal ``r_bar`` (``delta_bar = r_bar - r_o``, ``r~ = r - r_bar``)::
+
+    taylor:  ||delta_bar||^2 + 2 delta_bar^T r~ >= d_s^2            (default)
+    paper:   delta_bar^T (delta_bar + r~)       >= d_s^2            (eqs. 19-20 as printed)
+
+The first-order Taylor form lies *below* ``g`` (``g`` is convex), so a plan
+satisfying it satisfies the true constraint: it is safe-side. The printed
+form is half the gradient: by Cauchy-Schwarz it only gives
+``||r - r_o|| >= d_s^2 / ||r_bar - r_o||``, which is less than ``d_s`` when
+the nominal is outside the disc, i.e. it can let the plan cut into it. Both
+share the fixed point ``r = r_bar`` on the boundary. For a robot pair the
+obstacle is the other robot, ``delta_bar = r_bar_i - r_bar_j`` and ``r~ =
+r~_i - r~_j``.
+
+As rows of eq. (3) (inequalities ``C x <= d``), with ``alpha = 2`` (taylor) or
+``1`` (paper)::
+
+    -alpha delta_bar^T r~ <= ||delta_bar||^2 - d_s^2
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+
+from hompc.errors import TaskError
+from hompc.linearisation import LinearisationPoint
+from hompc.task import Task
+from hompc.tasks.base import FleetTask, all_pairs, resolve_pairs, scatter
+
+__all__ = ["ObstacleAvoidance", "CollisionAvoidance", "LINEARISATIONS"]
+
+LINEARISATIONS = ("taylor", "paper")
+
+
+def _alpha(form: str, name: str) -> float:
+    if form not in LINEARISATIONS:
+        raise TaskError(f"task {name!r}: unknown linearisation {form!r}; use one of {LINEARISATIONS}")
+    return 2.0 if form == "taylor" else 1.0
+
+
+class ObstacleAvoidance(FleetTask):
+    """Keep robots at least ``radius`` from circular obstacles, eq. (19).
+
+    For every selected robot ``i``, state step ``k`` and obstacle ``o``::
+
+        -alpha (r_bar_{i,k} - c_o)^T r~_{i,k} <= ||r_bar_{i,k} - c_o||^2 - rho_o^2
+
+    Args:
+        centres: (n_o, 2) obstacle centres [m], or a callable ``t -> (n_o, 2)``
+            for moving obstacles (evaluated at each step's time ``t0 + k dt``).
+        radius: keep-out radius ``rho`` [m], a scalar or (n_o,).
+        linearisation: ``"taylor"`` (safe side, default) or ``"paper"``.
+        robots, steps, name: see :class:`~hompc.tasks.base.FleetTask`.
+
+    Shapes: ``C`` in R^{(m q n_o) x n}, ``d`` in R^{m q n_o}; rows ordered
+    robot, step, obstacle. The obstacles can be changed between steps with
+    :meth:`set_obstacles`.
+    """
+
+    needs_position = True
+    default_name = "obstacle avoidance"
+
+    def __init__(
+        self,
+        centres: np.ndarray | Callable[[float], np.ndarray],
+        radius=1.0,
+        *,
+        linearisation: str = "taylor",
+        robots=None,
+        steps=None,
+        name: str | None = None,
+    ) -> None:
+        super().__init__(robots=robots, steps=steps, name=name)
+        self.alpha = _alpha(linearisation, self.name)
+        self.linearisation = linearisation
+        self.set_obstacles(centres, radius)
+
+    def set_obstacles(self, centres, radius=None) -> None:
+        """Replace the obstacles (e.g. from a simulation event)."""
+        radius = self.radius if radius is None else radius
+        if not callable(centres):
+            arr = np.asarray(centres, dtype=float).reshape(-1, 2) if np.size(centres) else np.zeros((0, 2))
+            if not np.all(np.isfinite(arr)):
+                raise TaskError(f"task {self.name!r}: obstacle centres have NaN or infinite entries")
+            centres = arr
+        rad = np.asarray(radius, dtype=float)
+        if np.any(~np.isfinite(rad)) or np.any(rad < 0):
+            raise TaskError(f"task {self.name!r}: obstacle radius must be finite and >= 0, got {radius!r}")
+        self.centres = centres
+        self.radius = rad
+
+    def centres_at(self, times: np.ndarray) -> np.ndarray:
+        """Obstacle centres at the given times, (q, n_o, 2)."""
+        if callable(self.centres):
+            return np.stack([np.asarray(self.centres(float(t)), dtype=float).reshape(-1, 2) for t in times])
+        return np.broadcast_to(self.centres, (len(times), *self.centres.shape))
+
+    def rows(self, point: LinearisationPoint) -> Task:
+        lay = point.layout
+        robots = self.select_robots(lay.fleet)
+        steps = self.select_steps(lay.horizon)
+        centres = self.centres_at(point.time + steps * point.dt)  # (q, n_o, 2)
+        n_o = centres.shape[1]
+        if n_o == 0:
+            return Task(C=np.zeros((0, lay.n)), d=np.zeros(0), name=self.name)
+        radius = np.broadcast_to(self.radius, (n_o,))
+        delta = point.positions[robots][:, steps, None, :] - centres[None]  # (m, q, n_o, 2)
+        cols = np.broadcast_to(lay.position_columns[robots][:, steps, None, :], delta.shape)
+        n_rows = delta.shape[0] * delta.shape[1] * n_o
+        rows = np.broadcast_to(np.arange(n_rows).reshape(delta.shape[:3])[..., None], delta.shape)
+        C = scatter(n_rows, lay.n, rows, cols, -self.alpha * delta)
+        d = (np.sum(delta**2, axis=-1) - radius**2).ravel()
+        return Task(C=C, d=d, name=self.name)
+
+
+class CollisionAvoidance(FleetTask):
+    """Keep robot pairs at least ``distance`` apart, eq. (20).
+
+    For every pair ``(i, j)`` and state step ``k``, with
+    ``delta_bar = r_bar_{i,k} - r_bar_{j,k}``::
+
+        -alpha delta_bar^T (r~_{i,k} - r~_{j,k}) <= ||delta_bar||^2 - d_s^2
+
+    Args:
+        distance: minimum distance ``d_s`` [m].
+        pairs: explicit (P, 2) robot pairs; default all pairs of ``robots``.
+        linearisation: ``"taylor"`` (safe side, default) or ``"paper"``.
+        robots, steps, name: see :class:`~hompc.tasks.base.FleetTask`.
+
+    Shapes: ``C`` in R^{(P q) x n}, ``d`` in R^{P q}; rows ordered pair, step.
+    """
+
+    needs_position = True
+    default_name = "collision avoidance"
+
+    def __init__(
+        self,
+        distance: float = 0.5,
+        *,
+        pairs=None,
+        linearisation: str = "taylor",
+        robots=None,
+        steps=None,
+        name: str | None = None,
+    ) -> None:
+        super().__init__(robots=robots, steps=steps, name=name)
+        if not np.isfinite(distance) or distance < 0:
+            raise TaskError(f"task {self.name!r}: distance must be finite and >= 0, got {distance!r}")
+        self.distance = float(distance)
+        self.pairs = pairs
+        self.alpha = _alpha(linearisation, self.name)
+        self.linearisation = linearisation
+
+    def select_pairs(self, fleet) -> np.ndarray:
+        """The constrained pairs, (P, 2)."""
+        if self.pairs is None:
+            return all_pairs(self.select_robots(fleet))
+        return resolve_pairs(self.pairs, fleet, self.name)
+
+    def check(self, fleet, horizon, robots) -> None:
+        pairs = self.select_pairs(fleet)
+        for i in np.unique(pairs):
+            if fleet[i].position is None:
+                raise TaskError(f"task {self.name!r}: robot {i} ({fleet[i].name}) has no planar position")
+
+    def rows(self, point: LinearisationPoint) -> Task:
+        lay = point.layout
+        pairs = self.select_pairs(lay.fleet)
+        steps = self.select_steps(lay.horizon)
+        if pairs.shape[0] == 0:
+            return Task(C=np.zeros((0, lay.n)), d=np.zeros(0), name=self.name)
+        i, j = pairs[:, 0], pairs[:, 1]
+        delta = point.positions[i][:, steps] - point.positions[j][:, steps]  # (P, q, 2)
+        n_rows = delta.shape[0] * delta.shape[1]
+        rows = np.broadcast_to(np.arange(n_rows).reshape(delta.shape[:2])[..., None], delta.shape)
+        cols_i = lay.position_columns[i][:, steps]
+        cols_j = lay.position_columns[j][:, steps]
+        C = scatter(
+            n_rows,
+            lay.n,
+            np.concatenate([rows.ravel(), rows.ravel()]),
+            np.concatenate([cols_i.ravel(), cols_j.ravel()]),
+            np.concatenate([(-self.alpha * delta).ravel(), (self.alpha * delta).ravel()]),
+        )
+        d = (np.sum(delta**2, axis=-1) - self.distance**2).ravel()
+        return Task(C=C, d=d, name=self.name)
