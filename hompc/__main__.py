@@ -1,8 +1,10 @@
 """Command line: ``python -m hompc COMMAND``.
 
 Commands:
+    list       the scenarios of Section V and their options
+    run        run one scenario, print its KPIs, write DIR/result.json and DIR/trajectory.npz
+    figures    regenerate every figure and table into a folder (``--out DIR``)
     check      solve random hierarchies with every backend and the reference; print the worst gaps
-    figures    regenerate the figures and tables into a folder (``--out DIR``)
 """
 
 from __future__ import annotations
@@ -27,6 +29,36 @@ def _cmd_check(args) -> int:
     return 0
 
 
+def _cmd_list(args) -> int:
+    from hompc import scenarios
+
+    scenarios._load()
+    for sc in sorted(scenarios.SCENARIOS.values(), key=lambda s: s.section):
+        opts = ", ".join(
+            f"--{o.name} {'|'.join(map(str, o.choices)) if o.choices else o.kind.__name__} (default {o.default})"
+            for o in sc.options
+        )
+        print(f"{sc.name:20s} {sc.section:6s} {sc.summary}")
+        print(f"{'':27s}options: {opts}")
+    return 0
+
+
+def _cmd_run(args) -> int:
+    from hompc import scenarios
+    from hompc.errors import HompcError
+
+    given = {"method": args.method, "kappa": args.kappa, "fleet": args.fleet, "order": args.order}
+    try:
+        result = scenarios.run(args.scenario, **given)
+    except HompcError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(result.summary())
+    for path in result.save(args.out):
+        print(f"wrote {path}")
+    return 0
+
+
 def _cmd_figures(args) -> int:
     from hompc.figures import make_all
 
@@ -39,6 +71,15 @@ def _cmd_figures(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m hompc", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("list", help="list the scenarios").set_defaults(func=_cmd_list)
+    p = sub.add_parser("run", help="run one scenario")
+    p.add_argument("scenario")
+    p.add_argument("--method", choices=["hierarchical", "weighted"])
+    p.add_argument("--kappa", type=float)
+    p.add_argument("--fleet")
+    p.add_argument("--order")
+    p.add_argument("--out", default="results")
+    p.set_defaults(func=_cmd_run)
     p = sub.add_parser("check", help="cross-check the backends and the reference on random hierarchies")
     p.add_argument("--cases", type=int, default=200)
     p.add_argument("--seed", type=int, default=0)
