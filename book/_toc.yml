@@ -3,5 +3,7 @@ root: intro
 chapters:
   - file: notebooks/01_hierarchical_qp
   - file: notebooks/02_mpc_and_tasks
+  - file: notebooks/03_conflicting_goals
+  - file: notebooks/04_multiple_tasks
   - file: reproduction-notes
   - file: references

@@ -41,7 +41,9 @@ class Option:
         try:
             value = self.kind(value)
         except (TypeError, ValueError):
-            raise TaskError(f"scenario {scenario!r}: option {self.name!r} needs a {self.kind.__name__}, got {value!r}")
+            raise TaskError(
+                f"scenario {scenario!r}: option {self.name!r} needs a {self.kind.__name__}, got {value!r}"
+            ) from None
         if self.kind is float and not math.isfinite(value):
             raise TaskError(f"scenario {scenario!r}: option {self.name!r} must be finite, got {value!r}")
         if self.choices and value not in self.choices:

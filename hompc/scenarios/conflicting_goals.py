@@ -66,7 +66,11 @@ def build(method: str, kappa: float, p: Parameters) -> HOMPC:
     if method == "hierarchical":
         levels = [TaskLevel((ta,)), TaskLevel((tb, tc))]
     else:
-        levels = [TaskLevel((ta,), weight=1.0), TaskLevel((tb,), weight=1.0 / kappa), TaskLevel((tc,), weight=1.0 / kappa)]
+        levels = [
+            TaskLevel((ta,), weight=1.0),
+            TaskLevel((tb,), weight=1.0 / kappa),
+            TaskLevel((tc,), weight=1.0 / kappa),
+        ]
     return HOMPC(
         [Unicycle(discretisation=p.discretisation)],
         levels,
@@ -110,4 +114,3 @@ SCENARIO = register(
         runner=lambda method, kappa: run(method, kappa),
     )
 )
-

@@ -1,0 +1,95 @@
+"""Section V-A2: one unicycle, five partially conflicting partial-state tasks (Fig. 2).
+
+Tasks in decreasing priority: ``x = 5``, ``x = -12``, ``y = 10``, ``y = -4``,
+``theta = pi/4``, each an equality on every horizon step. The paper expects the
+final configuration ``(5, 10, pi/4)``. Weighted: task ``i`` (from 0) has weight
+``kappa^-i`` (squared in the cost); the paper shows kappa = 5, 20, 100.
+
+KPIs: ``final_state``, ``task_errors`` (final ``|s - target|`` per task) and
+``completed`` (which tasks end within 0.05 of their target).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from hompc.models import Unicycle
+from hompc.mpc import HOMPC, TaskLevel
+from hompc.scenarios import register
+from hompc.scenarios.base import Option, Scenario, ScenarioResult
+from hompc.sim import simulate
+from hompc.tasks import StateGoal
+
+__all__ = ["Parameters", "PAPER_FINAL_STATE", "TASKS", "run", "SCENARIO"]
+
+#: The five tasks of V-A2, highest priority first: (state component, target).
+TASKS: tuple[tuple[str, float], ...] = (("x", 5.0), ("x", -12.0), ("y", 10.0), ("y", -4.0), ("theta", np.pi / 4))
+
+#: The configuration the paper expects (and draws in Fig. 2) for the hierarchy.
+PAPER_FINAL_STATE = (5.0, 10.0, np.pi / 4)
+
+
+@dataclass(frozen=True)
+class Parameters:
+    """V-A2 as in the paper and the reproduction facts."""
+
+    start: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    duration_s: float = 20.0
+    dt_s: float = 0.1
+    horizon: int = 4
+    discretisation: str = "euler"
+    tie_first_rate: bool = False
+    completion_tolerance: float = 0.05
+
+
+def build(method: str, kappa: float, sigma: float, p: Parameters) -> HOMPC:
+    """The controller of V-A2: one level per task."""
+    levels = [
+        TaskLevel((StateGoal(c, v, name=f"T{i + 1}: {c} = {v:.4g}"),), weight=kappa**-i)
+        for i, (c, v) in enumerate(TASKS)
+    ]
+    return HOMPC(
+        [Unicycle(discretisation=p.discretisation)],
+        levels,
+        horizon=p.horizon,
+        dt=p.dt_s,
+        mode=method,
+        tie_first_rate=p.tie_first_rate,
+        sigma=sigma,
+    )
+
+
+def run(
+    method: str = "hierarchical", kappa: float = 20.0, sigma: float = 1e-6, progress: bool = False, **overrides
+) -> ScenarioResult:
+    """Run V-A2; ``overrides`` replace fields of :class:`Parameters`."""
+    p = Parameters(**overrides)
+    mpc = build(method, kappa, sigma, p)
+    sim = simulate(mpc, [np.array(p.start)], p.duration_s, progress=progress)
+    final = sim.states[0][-1]
+    index = {"x": 0, "y": 1, "theta": 2}
+    errors = [float(abs(final[index[c]] - v)) for c, v in TASKS]
+    kpis = {
+        "final_state": final.tolist(),
+        "task_errors": errors,
+        "completed": [e <= p.completion_tolerance for e in errors],
+    }
+    options = {"method": method, "kappa": kappa if method == "weighted" else None, "sigma": sigma}
+    return ScenarioResult("multiple-tasks", options, p, sim, kpis, {"tasks": TASKS})
+
+
+SCENARIO = register(
+    Scenario(
+        name="multiple-tasks",
+        section="V-A2",
+        summary="one unicycle, x = 5 > x = -12 > y = 10 > y = -4 > theta = pi/4 (Fig. 2)",
+        options=(
+            Option("method", "hierarchical", ("hierarchical", "weighted"), help="strict priorities or one weighted QP"),
+            Option("kappa", 20.0, kind=float, help="weighted mode: task i weighted kappa^-i"),
+            Option("sigma", 1e-6, kind=float, help="regularisation of eq. (9) / the weighted QP"),
+        ),
+        runner=lambda method, kappa, sigma: run(method, kappa, sigma),
+    )
+)
