@@ -13,7 +13,7 @@ FIGURES_DIR ?= figures
 .PHONY: env test unit notebooks book figures lab lint format lock clean help
 
 help:
-	@echo "make book     build the HTML book (runs every notebook) -> book/_build/html/index.html"
+	@echo "make book     regenerate the figures and tables, run every notebook, build the HTML book"
 	@echo "make test     unit and property tests, every notebook (pytest --nbmake), the book, a browser check"
 	@echo "make figures  regenerate the paper's figures and tables into $(FIGURES_DIR)/"
 	@echo "make lab      open the notebooks in JupyterLab"
@@ -46,7 +46,7 @@ unit: env
 notebooks: env
 	$(BIN)/python -m pytest --nbmake --nbmake-timeout=1800 notebooks
 
-book: env
+book: env figures
 	rm -rf book/_build
 	$(BIN)/jupyter-book build book -W -n --keep-going
 	@echo

@@ -63,7 +63,7 @@ def _cmd_figures(args) -> int:
     from hompc.figures import make_all
 
     out = Path(args.out)
-    for path in make_all(out):
+    for path in make_all(out, only=args.only):
         print(path)
     return 0
 
@@ -86,6 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     p.set_defaults(func=_cmd_check)
     p = sub.add_parser("figures", help="regenerate every figure and table")
     p.add_argument("--out", default="figures")
+    p.add_argument("--only", nargs="+", help="only these figure groups (e.g. hqp conflicting-goals)")
     p.set_defaults(func=_cmd_figures)
     args = parser.parse_args(argv)
     return args.func(args)

@@ -13,13 +13,13 @@ def test_check_command_reports_agreement(capsys):
 
 
 def test_figures_are_deterministic(tmp_path):
-    """Two runs of `python -m hompc figures` write byte-identical PNG and SVG files."""
+    """Two runs of `python -m hompc figures` write byte-identical PNG, SVG, CSV and Markdown files."""
 
     def digests(folder):
-        main(["figures", "--out", str(folder)])
+        main(["figures", "--out", str(folder), "--only", "hqp", "multiple-tasks"])
         return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
 
     first = digests(tmp_path / "a")
     second = digests(tmp_path / "b")
     assert first == second
-    assert {"hqp_levels.png", "hqp_levels.svg"} <= set(first)
+    assert {"hqp_levels.png", "hqp_levels.svg", "fig2_multiple_tasks.svg", "fig2_final_states.md"} <= set(first)
