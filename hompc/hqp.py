@@ -253,7 +253,10 @@ def solve_hierarchical(
         tol_used = 0.0
         solver_used = ""
         dx = np.zeros(n)
-        if nz > 0 and (task.n_eq or task.n_ineq):
+        # A level of inequalities that x_bar already satisfies has the unique optimum
+        # x_p = 0, mu_p = 0 (its cost sigma/2 ||x_p||^2 + 1/2 ||mu_p||^2 is zero there): no QP.
+        needs_qp = task.n_eq > 0 or (task.n_ineq > 0 and bool(np.any(task.C @ x_bar > task.d)))
+        if nz > 0 and needs_qp:
             keep = np.zeros(0, dtype=bool)
             if held_C.shape[0]:
                 row_norm = np.linalg.norm(held_C, axis=1)

@@ -142,8 +142,16 @@ class _Cheater:
 
 def test_backend_failure_names_level_and_task():
     """A backend exception becomes a SolverError that names the level, the task and the backend."""
-    with pytest.raises(SolverError, match=r"level 0; tasks 'wall x<=1'; backend 'failing'.*synthetic failure"):
+    # level 0 (the wall) needs no QP: the origin satisfies it; level 1 is the first QP
+    with pytest.raises(SolverError, match=r"level 1; tasks 'line x\+y=4'; backend 'failing'.*synthetic failure"):
         solve_hierarchical(planar_tasks(), backend=_Failing())
+
+
+def test_satisfied_inequality_level_needs_no_qp():
+    """A level of inequalities already met by x_bar keeps x_p = 0 without calling the backend."""
+    sol = solve_hierarchical(planar_tasks(), backend="quadprog")
+    assert sol.levels[0].solver == "" and np.all(sol.levels[0].x_partial == 0)
+    assert sol.levels[1].solver == "quadprog"
 
 
 def test_non_finite_answer_is_an_error():
