@@ -1,0 +1,215 @@
+"""Figures of Section V-B2 (Figs. 5 and 6): formation, centroid velocity, collision avoidance.
+
+Every function reads :class:`~hompc.scenarios.base.ScenarioResult` objects of
+the ``formation-centroid`` scenario (their ``extras`` carry the obstacle, the
+formation pairs and the error series) and draws on a given ``Axes`` (or a new
+one) and returns it, or returns a new ``Figure``. None calls ``plt.show()``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Circle
+
+from hompc.plots import plot_pair_distances, robot_colors
+
+__all__ = [
+    "CENTROID_COLOR",
+    "draw_obstacles",
+    "draw_formation",
+    "plot_fleet_paths",
+    "plot_inter_robot_distances",
+    "plot_centroid_errors",
+    "plot_formation_errors",
+    "plot_kappa_sweep",
+    "figure_fleet",
+    "figure_errors",
+    "animation_layers",
+]
+
+#: Colour of the centroid path (yellow in the paper's Figs. 5a and 6a).
+CENTROID_COLOR = "#e6b800"
+
+
+def _axes(ax):
+    if ax is None:
+        _, ax = plt.subplots()
+    return ax
+
+
+def draw_obstacles(ax, obstacles: Sequence[tuple[Sequence[float], float]]) -> list:
+    """Keep-out discs ``[(centre, radius), ...]`` in grey with a dashed rim; returns the patches."""
+    out = []
+    for centre, radius in obstacles:
+        out.append(ax.add_patch(Circle(centre, radius, fc="0.85", ec="0.4", ls="--", lw=1, zorder=0)))
+    return out
+
+
+def draw_formation(ax, positions: np.ndarray, pairs: Sequence[tuple[int, int]], *, color="0.35", lw=0.8, **kw) -> list:
+    """Thin lines between the formation pairs at one instant; ``positions`` is (n_r, 2). Returns the lines."""
+    lines = []
+    for i, j in pairs:
+        seg = positions[[i, j]]
+        lines += ax.plot(seg[:, 0], seg[:, 1], color=color, lw=lw, **kw)
+    return lines
+
+
+def plot_fleet_paths(result, ax=None, *, snapshots: Sequence[float] = (0.0, 4.0, 8.0, 12.0, 20.0), legend=True):
+    """Fig. 5a / 6a: robot paths (black), centroid path (yellow), obstacle, formation at a few instants.
+
+    Args:
+        result: a ``formation-centroid`` run.
+        snapshots: times [s] at which the formation (pair lines) and the robots (coloured dots) are drawn.
+    """
+    ax = _axes(ax)
+    sim = result.sim
+    P = sim.positions
+    colors = robot_colors(P.shape[1])
+    draw_obstacles(ax, result.extras["obstacles"])
+    for i in range(P.shape[1]):
+        ax.plot(P[:, i, 0], P[:, i, 1], color="k", lw=0.9, label="robots" if i == 0 else None)
+    c = result.extras["centroid"]
+    ax.plot(c[:, 0], c[:, 1], color=CENTROID_COLOR, lw=2.2, label="centroid")
+    pairs = list(result.extras["formation"])
+    for t in snapshots:
+        k = int(np.argmin(np.abs(sim.times - t)))
+        draw_formation(ax, P[k], pairs, alpha=0.7)
+        for i in range(P.shape[1]):
+            ax.plot(*P[k, i], "o", color=colors[i], ms=5, mec="k", mew=0.5, zorder=3)
+        ax.annotate(f"{sim.times[k]:.0f} s", P[k].max(axis=0), fontsize="x-small", xytext=(2, 2),
+                    textcoords="offset points")  # fmt: skip
+    for i in range(P.shape[1]):
+        ax.plot([], [], "o", color=colors[i], ms=5, mec="k", mew=0.5, label=f"robot {i}")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    if legend:
+        ax.legend(fontsize="x-small", loc="lower right", ncol=2)
+    return ax
+
+
+def plot_inter_robot_distances(result, ax=None, *, targets: bool = True):
+    """Fig. 5b / 6b: every pair distance over time, the safety distance (red) and the formation targets (dotted)."""
+    ax = _axes(ax)
+    p = result.parameters
+    plot_pair_distances(result.sim, ax, minimum=p.safety_distance_m)
+    if targets:
+        for d in sorted(set(np.round(list(result.extras["formation"].values()), 6))):
+            ax.axhline(d, color="0.5", ls=":", lw=0.8)
+    ax.set_ylim(bottom=0.0)
+    return ax
+
+
+def _shade_settling(ax, settling: float | None) -> None:
+    if settling:
+        ax.axvspan(0.0, settling, color="0.92", zorder=0, label=f"forming (t < {settling:g} s)")
+
+
+def plot_centroid_errors(
+    results: Mapping[str, object],
+    ax=None,
+    *,
+    paper: Mapping[str, float] | None = None,
+    settling: float | None = None,
+):
+    """``||mean_i u_i - v_r||`` over time for each named run, with the paper's values as dashed lines.
+
+    ``settling`` shades the initial interval that the ``..._after_settling`` KPIs leave out.
+    """
+    ax = _axes(ax)
+    _shade_settling(ax, settling)
+    for (label, res), color in zip(results.items(), plt.rcParams["axes.prop_cycle"].by_key()["color"]):
+        err = res.extras["centroid_velocity_error"]
+        ax.plot(res.sim.times[:-1], err, color=color, lw=1.2, label=label)
+    for (label, value), ls in zip((paper or {}).items(), ("--", "-.", ":")):
+        ax.axhline(value, color="k", ls=ls, lw=0.9, label=label)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("centroid velocity error [m/s]")
+    ax.legend(fontsize="x-small")
+    return ax
+
+
+def plot_formation_errors(results: Mapping[str, object], ax=None, *, settling: float | None = None):
+    """Largest ``| ||r_i - r_j|| - d_ij |`` over the formation pairs, over time, for each named run."""
+    ax = _axes(ax)
+    _shade_settling(ax, settling)
+    for label, res in results.items():
+        err = np.abs(res.extras["formation_errors"]).max(axis=1)
+        ax.plot(res.sim.times, err, lw=1.2, label=label)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("formation error [m]")
+    ax.legend(fontsize="x-small")
+    return ax
+
+
+def plot_kappa_sweep(rows: Sequence[Mapping], ax=None, *, keys: Mapping[str, str] | None = None):
+    """KPIs of weighted runs against kappa (log x); ``rows`` hold ``kappa``, ``order`` and the KPI columns."""
+    ax = _axes(ax)
+    keys = keys or {
+        "max_centroid_velocity_error_after_settling_mps": "centroid error after settling [m/s]",
+        "max_formation_error_after_settling_m": "formation error after settling [m]",
+    }
+    for order, marker in (("formation-first", "o-"), ("centroid-first", "s--")):
+        sel = [r for r in rows if r["order"] == order]
+        kap = [r["kappa"] for r in sel]
+        for (key, label), color in zip(keys.items(), ("C0", "C1", "C2", "C3")):
+            ax.semilogx(kap, [r[key] for r in sel], marker, color=color, ms=4, label=f"{label}, {order}")
+    ax.set_xlabel("kappa (task at position p weighs kappa^-p)")
+    ax.legend(fontsize="x-small")
+    return ax
+
+
+def figure_fleet(result, *, title: str | None = None, snapshots=(0.0, 4.0, 8.0, 12.0, 20.0)):
+    """Fig. 5 or 6: (a) paths with obstacle and centroid, (b) inter-robot distances over time."""
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.2), gridspec_kw={"width_ratios": [1.5, 1]})
+    plot_fleet_paths(result, a, snapshots=snapshots)
+    a.set_title("(a) trajectories and scenario overview", fontsize="medium")
+    plot_inter_robot_distances(result, b)
+    b.set_title("(b) inter-robot distances over time", fontsize="medium")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return fig
+
+
+def figure_errors(results: Mapping[str, object], paper: Mapping[str, float] | None = None):
+    """Centroid velocity error (left) and formation error (right) over time for the named runs."""
+    fig, (a, b) = plt.subplots(1, 2, figsize=(12, 3.8))
+    settling = next(iter(results.values())).parameters.settling_time_s if results else None
+    plot_centroid_errors(results, a, paper=paper, settling=settling)
+    plot_formation_errors(results, b, settling=settling)
+    fig.tight_layout()
+    return fig
+
+
+def animation_layers(result):
+    """``(background, overlay, title)`` for :func:`hompc.animation.animate_fleet` of a V-B2 run.
+
+    The background draws the obstacle; the overlay draws the formation pair lines
+    and the centroid (yellow star with its past path) at each frame; the title
+    names the order and the centroid velocity error at that instant.
+    """
+    sim = result.sim
+    P = sim.positions
+    pairs = list(result.extras["formation"])
+    centroid = result.extras["centroid"]
+    err = result.extras["centroid_velocity_error"]
+    order = result.options.get("order", "")
+
+    def background(ax):
+        draw_obstacles(ax, result.extras["obstacles"])
+
+    def overlay(ax, k):
+        artists = draw_formation(ax, P[k], pairs, alpha=0.6)
+        artists += ax.plot(centroid[: k + 1, 0], centroid[: k + 1, 1], color=CENTROID_COLOR, lw=1.5)
+        artists += ax.plot(*centroid[k], "*", color=CENTROID_COLOR, ms=11, mec="k", mew=0.5)
+        return artists
+
+    def title(t):
+        k = min(int(round(t / sim.dt)), err.size - 1)
+        return f"{order}: t = {t:4.1f} s, centroid error {err[k]:.2f} m/s"
+
+    return background, overlay, title
