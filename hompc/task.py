@@ -144,6 +144,17 @@ class Task:
     def __repr__(self) -> str:
         return f"Task({self.name!r}, n={self.n}, eq={self.n_eq}, ineq={self.n_ineq})"
 
+    @classmethod
+    def _trusted(cls, A: np.ndarray, b: np.ndarray, C: np.ndarray, d: np.ndarray, name: str) -> Task:
+        """Build from arrays that come from validated tasks (no checks, no copies): internal use."""
+        task = object.__new__(cls)
+        for key, value in (("A", A), ("b", b), ("C", C), ("d", d)):
+            value.setflags(write=False)
+            object.__setattr__(task, key, value)
+        object.__setattr__(task, "name", name)
+        object.__setattr__(task, "n", A.shape[1])
+        return task
+
 
 def _frozen(arr: np.ndarray) -> np.ndarray:
     arr.setflags(write=False)
@@ -197,11 +208,14 @@ class Level:
 
     def stacked(self) -> Task:
         """The level as one task: weighted rows of all its tasks, in order."""
+        if len(self.tasks) == 1 and self.weights[0] == 1.0:
+            t = self.tasks[0]
+            return t if t.name == self.name else Task._trusted(t.A, t.b, t.C, t.d, self.name)
         A = np.vstack([w * t.A for t, w in zip(self.tasks, self.weights)])
         b = np.concatenate([w * t.b for t, w in zip(self.tasks, self.weights)])
         C = np.vstack([w * t.C for t, w in zip(self.tasks, self.weights)])
         d = np.concatenate([w * t.d for t, w in zip(self.tasks, self.weights)])
-        return Task(A=A, b=b, C=C, d=d, name=self.name, n=self.n)
+        return Task._trusted(A, b, C, d, self.name)
 
 
 def as_level(item, index: int | None = None) -> Level:
