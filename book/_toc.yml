@@ -5,6 +5,7 @@ chapters:
   - file: notebooks/02_mpc_and_tasks
   - file: notebooks/03_conflicting_goals
   - file: notebooks/04_multiple_tasks
+  - file: notebooks/05_coverage_charging
   - file: notebooks/06_formation_centroid
   - file: reproduction-notes
   - file: references

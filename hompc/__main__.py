@@ -47,7 +47,13 @@ def _cmd_run(args) -> int:
     from hompc import scenarios
     from hompc.errors import HompcError
 
-    given = {"method": args.method, "kappa": args.kappa, "fleet": args.fleet, "order": args.order}
+    given = {
+        "method": args.method,
+        "kappa": args.kappa,
+        "fleet": args.fleet,
+        "order": args.order,
+        "switch": args.switch,
+    }
     try:
         result = scenarios.run(args.scenario, **given)
     except HompcError as exc:
@@ -78,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--kappa", type=float)
     p.add_argument("--fleet")
     p.add_argument("--order")
+    p.add_argument("--switch", help="coverage-charging: battery (default) or fixed (15 s)")
     p.add_argument("--out", default="results")
     p.set_defaults(func=_cmd_run)
     p = sub.add_parser("check", help="cross-check the backends and the reference on random hierarchies")

@@ -1,0 +1,243 @@
+"""Figures of Section V-B1, coverage with battery charging (Figs. 3 and 4; notebook 05).
+
+The functions read a :class:`~hompc.scenarios.base.ScenarioResult` of the
+``coverage-charging`` scenario (its ``sim``, ``extras`` and ``kpis``). Axes-level
+functions draw on a given ``Axes`` and return it; figure-level functions return a
+``Figure``. None calls ``plt.show()``.
+"""
+
+from __future__ import annotations
+
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib.patches import Polygon, Rectangle
+
+from hompc.animation import animate_fleet
+from hompc.plots import robot_colors
+from hompc.voronoi import voronoi_centroids
+
+__all__ = [
+    "plot_snapshot",
+    "plot_charge",
+    "plot_coverage_cost",
+    "plot_station_distance",
+    "snapshot_figure",
+    "switch_figure",
+    "coverage_animation",
+]
+
+
+def _axes(ax):
+    if ax is None:
+        _, ax = plt.subplots()
+    return ax
+
+
+def _step(result, t: float) -> int:
+    return int(np.clip(round(t / result.sim.dt), 0, result.sim.n_steps))
+
+
+def _draw_area(ax, result) -> None:
+    x0, x1, y0, y1 = result.extras["area"]
+    ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="0.3", lw=1.2))
+
+
+def _draw_stations(ax, result) -> None:
+    st = np.asarray(result.extras["stations"])
+    colors = robot_colors(st.shape[0])
+    charging = set(result.extras["charging_robots"])
+    for j, s in enumerate(st):
+        mine = j in charging
+        ax.plot(*s, "s", ms=9 if mine else 6, mfc=colors[j] if mine else "none", mec=colors[j], mew=1.5, zorder=4)
+    ax.plot([], [], "s", mfc="0.5", mec="0.5", label="station (low battery)")
+    ax.plot([], [], "s", mfc="none", mec="0.5", label="station")
+
+
+def _cells_at(result, k: int):
+    P = result.sim.positions[k]
+    centroids, cells, _ = voronoi_centroids(P, result.extras["area"])
+    return P, centroids, cells
+
+
+def _heading_arrows(ax, result, k: int, length: float = 1.8) -> None:
+    colors = robot_colors(len(result.sim.states))
+    for i, names in enumerate(result.sim.state_names):
+        if "theta" not in names:
+            continue
+        p = result.sim.positions[k, i]
+        th = result.sim.states[i][k, names.index("theta")]
+        tip = p + length * np.array([np.cos(th), np.sin(th)])
+        ax.annotate("", tip, p, arrowprops={"arrowstyle": "-|>", "color": colors[i], "lw": 1.2}, zorder=6)
+
+
+def plot_snapshot(result, t: float, ax=None, *, battery: bool = True, legend: bool = True):
+    """The fleet at time ``t`` as in Figs. 3 and 4.
+
+    Draws the Voronoi cells of the positions at ``t`` (shaded per robot) with
+    their centroids (crosses), the trajectories from 0 s to ``t``, the robots
+    (unicycles as dots with a heading arrow, omnidirectional robots as diamonds),
+    every charging station (filled: the robots with low batteries) and, with
+    ``battery``, each robot's charge in percent beside it.
+    """
+    ax = _axes(ax)
+    k = _step(result, t)
+    sim = result.sim
+    P, centroids, cells = _cells_at(result, k)
+    colors = robot_colors(P.shape[0])
+    for i, cell in enumerate(cells):
+        if len(cell) >= 3:
+            ax.add_patch(Polygon(cell, closed=True, fc=colors[i], alpha=0.15, ec="0.35", lw=0.8))
+    _draw_area(ax, result)
+    _draw_stations(ax, result)
+    path = sim.positions[: k + 1]
+    for i in range(P.shape[0]):
+        ax.plot(path[:, i, 0], path[:, i, 1], color=colors[i], lw=1.3)
+        ax.plot(*path[0, i], "o", mfc="none", mec=colors[i], ms=5)
+        marker = "o" if "theta" in sim.state_names[i] else "D"
+        ax.plot(*P[i], marker, color=colors[i], mec="k", mew=0.7, ms=7, zorder=5)
+    _heading_arrows(ax, result, k)
+    ax.plot(centroids[:, 0], centroids[:, 1], "x", color="k", ms=6, mew=1.2, label="cell centroid")
+    ax.plot([], [], "o", color="0.5", mec="k", label="unicycle")
+    if any("theta" not in n for n in sim.state_names):
+        ax.plot([], [], "D", color="0.5", mec="k", label="omnidirectional")
+    if battery and "battery" in sim.signals:
+        q = sim.signals["battery"][k]
+        for i in range(P.shape[0]):
+            if np.isfinite(q[i]):
+                ax.annotate(f"{i}: {100 * q[i]:.0f}%", P[i], xytext=(6, 6), textcoords="offset points",
+                            fontsize=7.5, color="k", zorder=7)  # fmt: skip
+    x0, x1, y0, y1 = result.extras["area"]
+    pad = 1.0
+    ax.set_xlim(x0 - pad, x1 + pad)
+    ax.set_ylim(y0 - pad, y1 + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"t = {sim.times[k]:.0f} s")
+    if legend:
+        ax.legend(fontsize="x-small", loc="center", framealpha=0.85)
+    return ax
+
+
+def plot_charge(result, ax=None, *, robots=None, style: str = "-", label: str = ""):
+    """Battery charge over time with the threshold and the priority-switch times (dotted)."""
+    ax = _axes(ax)
+    sim = result.sim
+    q = sim.signals["battery"]
+    robots = range(q.shape[1]) if robots is None else robots
+    colors = robot_colors(q.shape[1])
+    for i in robots:
+        ax.plot(sim.times, q[:, i], style, color=colors[i], lw=1.4, label=f"robot {i}{label}")
+    ax.axhline(result.extras["threshold"], color="r", ls="--", lw=1)
+    for r, ts in result.kpis["switch_times_s"].items():
+        if np.isfinite(ts):
+            ax.axvline(ts, color=colors[int(r)], ls=":" if style == "-" else "-.", lw=1)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("charge")
+    ax.set_ylim(0, 1.05)
+    return ax
+
+
+def plot_coverage_cost(results: dict, ax=None):
+    """Coverage cost of eq. (22) over time for several runs (``{label: result}``), switch times dotted."""
+    ax = _axes(ax)
+    for n, (label, res) in enumerate(results.items()):
+        line = ax.plot(res.sim.times, res.extras["coverage_cost"] / 1e3, lw=1.5, label=label,
+                       ls=("-", "--", "-.", ":")[n % 4])[0]  # fmt: skip
+        for ts in sorted(set(res.kpis["switch_times_s"].values())):
+            if np.isfinite(ts):
+                ax.axvline(ts, color=line.get_color(), ls=":", lw=0.8)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("coverage cost (22) [$10^3$ m$^4$]")
+    ax.legend(fontsize="small")
+    return ax
+
+
+def plot_station_distance(results: dict, ax=None):
+    """Distance of each low-battery robot to its station over time (``{label: result}``)."""
+    ax = _axes(ax)
+    for n, (label, res) in enumerate(results.items()):
+        st = np.asarray(res.extras["stations"])
+        colors = robot_colors(st.shape[0])
+        for r in res.extras["charging_robots"]:
+            d = np.linalg.norm(res.sim.positions[:, r] - st[r], axis=1)
+            ax.plot(res.sim.times, d, color=colors[r], ls=("-", "--", "-.", ":")[n % 4], lw=1.4,
+                    label=f"robot {r}, {label}")  # fmt: skip
+    ax.axhline(results[next(iter(results))].parameters.station_radius_m, color="k", lw=0.8, ls=":")
+    ax.set_yscale("log")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("distance to station [m]")
+    ax.legend(fontsize="x-small")
+    return ax
+
+
+def snapshot_figure(result, times=(10.0, 25.0), title: str | None = None):
+    """Fig. 3 / Fig. 4 reproduced: snapshots at ``times`` and the battery charge over time (``title`` on top)."""
+    fig, axes = plt.subplots(1, len(times) + 1, figsize=(5.2 * len(times) + 4.6, 5.0),
+                             gridspec_kw={"width_ratios": [1.0] * len(times) + [0.85]})  # fmt: skip
+    for a, (ax, t) in enumerate(zip(axes, times)):
+        plot_snapshot(result, t, ax, legend=False)
+        ax.set_title(f"({chr(ord('a') + a)}) t = {t:g} s")
+    handles, labels = axes[0].get_legend_handles_labels()
+    ax = axes[-1]
+    plot_charge(result, ax)
+    ax.set_title("battery charge (dashed: threshold)")
+    ax.legend(fontsize="x-small", loc="lower left", ncol=2)
+    ax.set_box_aspect(1.0)
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize="small", frameon=False)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout(rect=(0, 0.05, 1, 1))
+    return fig
+
+
+def switch_figure(battery_result, fixed_result):
+    """Battery-triggered switch against the fixed 15 s switch: charge and distance to the station."""
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.0))
+    robots = battery_result.extras["charging_robots"]
+    plot_charge(battery_result, ax1, robots=robots, label=" (battery switch)")
+    plot_charge(fixed_result, ax1, robots=robots, style="--", label=" (fixed 15 s)")
+    ax1.legend(fontsize="x-small")
+    ax1.set_title("charge of the low-battery robots")
+    plot_station_distance({"battery switch": battery_result, "fixed 15 s": fixed_result}, ax2)
+    ax2.set_title("distance to the station")
+    fig.tight_layout()
+    return fig
+
+
+def coverage_animation(result, *, every: int = 5, dpi: int = 66, figsize=(5.0, 5.0)):
+    """The fleet moving with its Voronoi cells, stations and charges; the title says who charges first."""
+    sim = result.sim
+    colors = robot_colors(len(sim.states))
+    charging_names = {f"charge {r}": r for r in range(len(sim.states))}
+
+    def background(ax):
+        _draw_area(ax, result)
+        _draw_stations(ax, result)
+
+    def overlay(ax, k):
+        P, centroids, cells = _cells_at(result, k)
+        artists = [ax.add_patch(Polygon(c, closed=True, fc=colors[i], alpha=0.15, ec="0.35", lw=0.8))
+                   for i, c in enumerate(cells) if len(c) >= 3]  # fmt: skip
+        artists += ax.plot(centroids[:, 0], centroids[:, 1], "kx", ms=5)
+        q = sim.signals.get("battery")
+        if q is not None:
+            for i in range(P.shape[0]):
+                artists.append(ax.annotate(f"{100 * q[k, i]:.0f}%", P[i], xytext=(5, 5), textcoords="offset points",
+                                           fontsize=7))  # fmt: skip
+        return artists
+
+    def title(t):
+        k = min(int(round(t / sim.dt)), sim.n_steps - 1)
+        names = sim.level_names[k]
+        top = []
+        for name in names:
+            if name == "coverage":
+                break
+            top += [charging_names[n] for n in name.split("+") if n in charging_names]
+        first = f"charging first: {', '.join(map(str, top))}" if top else "coverage first"
+        return f"t = {t:.1f} s, {first}"
+
+    x0, x1, y0, y1 = result.extras["area"]
+    return animate_fleet(sim, every=every, background=background, overlay=overlay, title=title,
+                         extent=(x0 - 1, x1 + 1, y0 - 1, y1 + 1), trail=None, figsize=figsize, dpi=dpi)  # fmt: skip
