@@ -10,6 +10,7 @@ the offline book; :func:`save_gif` writes a GIF file.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 from pathlib import Path
 
@@ -104,10 +105,32 @@ def animate_fleet(
     return anim
 
 
+#: matplotlib's player draws its buttons with Font Awesome icons from a CDN; the offline book
+#: replaces them with plain Unicode symbols and drops the remote stylesheet.
+_ICONS = {
+    "fa fa-play fa-flip-horizontal": "\u25c0",
+    "fa fa-fast-backward": "\u23ee",
+    "fa fa-fast-forward": "\u23ed",
+    "fa fa-step-backward": "\u23f4\u23f8",
+    "fa fa-step-forward": "\u23f8\u23f5",
+    "fa fa-minus": "\u2212",
+    "fa fa-pause": "\u23f8",
+    "fa fa-play": "\u25b6",
+    "fa fa-plus": "+",
+}
+
+
 def to_html(anim: animation.FuncAnimation, embed_limit_mb: float = 40.0) -> str:
-    """The animation as a self-contained JavaScript player (frames embedded as PNG)."""
+    """The animation as a self-contained JavaScript player (frames embedded as PNG), nothing remote."""
     plt.rcParams["animation.embed_limit"] = embed_limit_mb
-    return anim.to_jshtml(default_mode="once")
+    html = anim.to_jshtml(default_mode="once")
+    html = re.sub(r"<link[^>]*font-awesome[^>]*>", "", html, flags=re.S)
+    for cls, symbol in _ICONS.items():
+        html = re.sub(rf'<i class="{cls}"\s*>\s*</i>', symbol, html)
+    remote = re.findall(r"(?:src|href)=[\"']https?://[^\"']+", html)
+    if remote:  # a matplotlib update added another remote resource
+        raise RuntimeError(f"animation player refers to remote resources: {remote}")
+    return html
 
 
 def save_gif(anim: animation.FuncAnimation, path: str | Path, fps: int | None = None) -> Path:
