@@ -196,6 +196,7 @@ def solve_hierarchical(
     hold_tolerance: float = 1e-9,
     drop_tolerance: float = 1e-10,
     max_hold_tolerance: float = 1e-5,
+    fast_paths: bool = True,
 ) -> HierarchicalSolution:
     """Solve a strict-priority hierarchy of tasks, eqs. (4)-(13).
 
@@ -214,6 +215,10 @@ def solve_hierarchical(
             as inconsistent (they are consistent by construction, so this is
             round-off), the hold tolerance is multiplied by 100 and the level
             retried, up to this value; the tolerance used is reported.
+        fast_paths: solve levels without inequalities in closed form (regularised
+            least squares from the SVD that eq. (6) needs anyway) when the answer
+            satisfies the held rows; it is then the QP's exact optimum. ``False``
+            sends every level to the backend (used to cross-check backends).
         drop_tolerance: a held row ``c`` is dropped when ``||c N|| <=
             drop_tolerance * ||c||``: it no longer touches a free variable.
 
@@ -252,6 +257,7 @@ def solve_hierarchical(
         n_held = n_drop = 0
         tol_used = 0.0
         solver_used = ""
+        svd = None
         dx = np.zeros(n)
         # A level of inequalities that x_bar already satisfies has the unique optimum
         # x_p = 0, mu_p = 0 (its cost sigma/2 ||x_p||^2 + 1/2 ||mu_p||^2 is zero there): no QP.
@@ -265,42 +271,60 @@ def solve_hierarchical(
             n_drop = int(keep.size - n_held)
             bound = held_bound[keep]
             tol_used = hold_tolerance
-            while True:
-                prob = LevelProblem(
-                    A=task.A,
-                    b=task.b,
-                    C=task.C,
-                    d=task.d,
-                    x_bar=x_bar,
-                    N=N,
-                    C_held=held_C[keep],
-                    held_bound=bound + tol_used * np.maximum(1.0, np.abs(bound)),
-                    sigma=sigma,
-                    name=lev.name,
-                    index=i,
-                )
-                try:
-                    z, _mu = be.solve_level(prob)
-                    solver_used = getattr(be, "last_solver", "") or be_name
-                    break
-                except QPInfeasible as exc:
-                    # The level QP is feasible by construction (z = 0 with a large
-                    # slack satisfies every row), so "inconsistent" is round-off:
-                    # widen the hold margin and try again, up to max_hold_tolerance.
-                    if n_held and 0 < tol_used and tol_used * 100 <= max_hold_tolerance:
-                        tol_used *= 100
-                        continue
-                    failure = exc
-                except QPFailure as exc:
-                    failure = exc
-                raise SolverError(
-                    f"{failure}; sub-problem had {nz} free variables, {task.n_eq} equality rows, "
-                    f"{task.n_ineq} inequality rows and {n_held} held higher-priority rows "
-                    f"(hold tolerance {tol_used:g})",
-                    level=i,
-                    tasks=lev.names,
-                    backend=be_name,
-                )
+            z = None
+            if fast_paths and task.n_ineq == 0:
+                # Equalities only: the QP (8) without its inequality block is regularised least
+                # squares, solved in closed form from the SVD of A_p N_{p-1} (kept for eq. 6). If
+                # that point also satisfies the held rows it is the QP's optimum; otherwise the
+                # backend solves the level.
+                svd = np.linalg.svd(task.A @ N, full_matrices=True)
+                U, sv, Vt = svd
+                r = task.A @ x_bar - task.b
+                k = sv.size
+                z = -(Vt[:k].T @ ((sv / (sv * sv + sigma)) * (U[:, :k].T @ r)))
+                if n_held:
+                    lhs = held_C[keep] @ (x_bar + N @ z)
+                    if np.any(lhs > bound + hold_tolerance * np.maximum(1.0, np.abs(bound))):
+                        z = None
+                if z is not None:
+                    solver_used = "closed form"
+            if z is None:
+                while True:
+                    prob = LevelProblem(
+                        A=task.A,
+                        b=task.b,
+                        C=task.C,
+                        d=task.d,
+                        x_bar=x_bar,
+                        N=N,
+                        C_held=held_C[keep],
+                        held_bound=bound + tol_used * np.maximum(1.0, np.abs(bound)),
+                        sigma=sigma,
+                        name=lev.name,
+                        index=i,
+                    )
+                    try:
+                        z, _mu = be.solve_level(prob)
+                        solver_used = getattr(be, "last_solver", "") or be_name
+                        break
+                    except QPInfeasible as exc:
+                        # The level QP is feasible by construction (z = 0 with a large
+                        # slack satisfies every row), so "inconsistent" is round-off:
+                        # widen the hold margin and try again, up to max_hold_tolerance.
+                        if n_held and 0 < tol_used and tol_used * 100 <= max_hold_tolerance:
+                            tol_used *= 100
+                            continue
+                        failure = exc
+                    except QPFailure as exc:
+                        failure = exc
+                    raise SolverError(
+                        f"{failure}; sub-problem had {nz} free variables, {task.n_eq} equality rows, "
+                        f"{task.n_ineq} inequality rows and {n_held} held higher-priority rows "
+                        f"(hold tolerance {tol_used:g})",
+                        level=i,
+                        tasks=lev.names,
+                        backend=be_name,
+                    )
             z = np.asarray(z, dtype=float).reshape(-1)
             if z.shape != (nz,) or not np.all(np.isfinite(z)):
                 raise SolverError(
@@ -319,7 +343,7 @@ def solve_hierarchical(
             if held_C.shape[0]:
                 row_allow[~keep] += drop_tolerance * np.linalg.norm(held_C[~keep], axis=1) * step
             if n_held:
-                excess = prob.C_held @ x_new - bound
+                excess = held_C[keep] @ x_new - bound
                 allowed = (tol_used + 1e-7) * np.maximum(1.0, np.abs(bound))
                 row_allow[keep] += allowed
                 worst = int(np.argmax(excess - allowed))
@@ -344,7 +368,11 @@ def solve_hierarchical(
             row_allow = np.concatenate([row_allow, np.zeros(task.n_ineq)])
         rank = 0
         if task.n_eq and nz > 0:
-            V, rank = null_space(task.A @ N, tau)
+            if svd is not None:  # eqs. (6)-(7) from the SVD the closed form already computed
+                rank = int(np.count_nonzero(svd[1] > tau))
+                V = svd[2][rank:].T
+            else:
+                V, rank = null_space(task.A @ N, tau)
             N = N @ V
             eq_held.append(i)
         eq_res, viol, slack = _level_residuals(task, x_bar)

@@ -33,14 +33,26 @@ specs = st.builds(
 def test_backends_agree_on_every_level(spec):
     """quadprog (matrices of eqs. 9-12) and cvxpy (the level written out) give the same per-level residuals."""
     tasks = build(spec)
-    a = solve_hierarchical(tasks, backend="quadprog")
-    b = solve_hierarchical(tasks, backend="cvxpy")
+    # fast_paths=False: every level goes to the backend, so the two formulations really meet
+    a = solve_hierarchical(tasks, backend="quadprog", fast_paths=False)
+    b = solve_hierarchical(tasks, backend="cvxpy", fast_paths=False)
     gap = level_disagreement(a, b)
     # Active-set answers agree to round-off; a level that needed the interior-point
     # fallback (see hompc.backends.cvxpy_backend) is accurate to about 1e-5 only.
     used_ipm = any(r.solver == "CLARABEL" for r in b.levels)
     tol = 1e-4 if used_ipm else 1e-6
     assert gap <= tol, f"backends disagree by {gap:.3g} (relative) on {spec}; solvers {[r.solver for r in b.levels]}"
+
+
+@given(specs, st.sampled_from(["quadprog", "cvxpy"]))
+def test_fast_paths_keep_every_level_optimum(spec, backend):
+    """The closed-form and no-QP shortcuts give the per-level results of the cvxpy backend without them."""
+    tasks = build(spec)
+    fast = solve_hierarchical(tasks, backend=backend)
+    slow = solve_hierarchical(tasks, backend="cvxpy", fast_paths=False)
+    used_ipm = any(r.solver == "CLARABEL" for r in fast.levels + slow.levels)
+    gap = level_disagreement(fast, slow)
+    assert gap <= (1e-4 if used_ipm else 1e-6), f"fast paths change the optimum by {gap:.3g} on {spec}"
 
 
 @given(specs)
