@@ -7,5 +7,6 @@ chapters:
   - file: notebooks/04_multiple_tasks
   - file: notebooks/05_coverage_charging
   - file: notebooks/06_formation_centroid
+  - file: notebooks/07_computation_time
   - file: reproduction-notes
   - file: references

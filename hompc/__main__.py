@@ -5,6 +5,7 @@ Commands:
     run        run one scenario, print its KPIs, write DIR/result.json and DIR/trajectory.npz
     figures    regenerate every figure and table into a folder (``--out DIR``)
     check      solve random hierarchies with every backend and the reference; print the worst gaps
+    bench      benchmarks of Section VI: ``bench table2``, ``bench rtf`` (Fig. 7), ``bench solvers``
 """
 
 from __future__ import annotations
@@ -95,6 +96,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="figures")
     p.add_argument("--only", nargs="+", help="only these figure groups (e.g. hqp conflicting-goals)")
     p.set_defaults(func=_cmd_figures)
+    from hompc.bench import add_parser as add_bench_parser
+
+    add_bench_parser(sub)
     args = parser.parse_args(argv)
     return args.func(args)
 

@@ -53,17 +53,24 @@ def get_backend(name_or_backend):
     return _INSTANCES[name]
 
 
-def _quadprog():
-    from hompc.backends.quadprog_backend import QuadprogBackend
+def _lazy(module: str, cls: str) -> Callable[[], object]:
+    """A factory that imports ``hompc.backends.<module>`` only when the backend is first used."""
 
-    return QuadprogBackend()
+    def factory():
+        import importlib
+
+        return getattr(importlib.import_module(f"hompc.backends.{module}"), cls)()
+
+    return factory
 
 
-def _cvxpy():
-    from hompc.backends.cvxpy_backend import CvxpyBackend
-
-    return CvxpyBackend()
-
-
-register_backend("quadprog", _quadprog)
-register_backend("cvxpy", _cvxpy)
+for _name, _module, _cls in (
+    ("quadprog", "quadprog_backend", "QuadprogBackend"),
+    ("cvxpy", "cvxpy_backend", "CvxpyBackend"),
+    ("daqp", "daqp_backend", "DaqpBackend"),
+    ("proxsuite", "proxsuite_backend", "ProxsuiteBackend"),
+    ("piqp", "piqp_backend", "PiqpBackend"),
+    ("osqp", "osqp_backend", "OsqpBackend"),
+    ("clarabel", "clarabel_backend", "ClarabelBackend"),
+):
+    register_backend(_name, _lazy(_module, _cls))
