@@ -176,6 +176,17 @@ def scatter(n_rows: int, n_cols: int, rows, cols, values) -> np.ndarray:
     return np.bincount(flat, weights=values[keep], minlength=n_rows * n_cols).reshape(n_rows, n_cols)
 
 
+def selected_groups(point, selected: np.ndarray):
+    """Yield ``(group point, slots, robots)`` for every robot-type group with selected robots.
+
+    ``slots`` are positions within the group's arrays, ``robots`` the fleet indices (both (m,)).
+    """
+    for gp in point.groups:
+        slots = group_slots(gp.robots, selected, point.layout.n_robots)
+        if slots.size:
+            yield gp, slots, gp.robots[slots]
+
+
 def group_slots(group_robots: np.ndarray, selected: np.ndarray, n_robots: int) -> np.ndarray:
     """Positions within a group's arrays of the group robots that are in ``selected``."""
     mask = np.zeros(n_robots, dtype=bool)

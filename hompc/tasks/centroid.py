@@ -7,7 +7,7 @@ import numpy as np
 from hompc.errors import TaskError
 from hompc.linearisation import LinearisationPoint
 from hompc.task import Task
-from hompc.tasks.base import FleetTask, group_slots, scatter
+from hompc.tasks.base import FleetTask, scatter, selected_groups
 
 __all__ = ["CentroidVelocity"]
 
@@ -50,11 +50,7 @@ class CentroidVelocity(FleetTask):
         rows_all, cols_all, vals_all = [], [], []
         # rows: (step index, axis) -> 2 * s + c
         row_of = (2 * np.arange(q))[:, None] + np.arange(2)[None]  # (q, 2)
-        for gp in point.groups:
-            slots = group_slots(gp.robots, selected, lay.n_robots)
-            if slots.size == 0:
-                continue
-            robots = gp.robots[slots]
+        for gp, slots, robots in selected_groups(point, selected):
             scols = lay.state_columns(robots)  # (g, nc, ns): s~_{1..nc}
             ucols = lay.input_columns(robots)  # (g, nc, nu)
             ns = scols.shape[2]

@@ -6,7 +6,7 @@ import numpy as np
 
 from hompc.linearisation import LinearisationPoint
 from hompc.task import Task
-from hompc.tasks.base import FleetTask, group_slots, scatter
+from hompc.tasks.base import FleetTask, scatter, selected_groups
 
 __all__ = ["InputMinimisation"]
 
@@ -31,11 +31,8 @@ class InputMinimisation(FleetTask):
         selected = self.select_robots(lay.fleet)
         steps = self.select_steps(lay.horizon)
         cols, targets = [], []
-        for gp in point.groups:
-            slots = group_slots(gp.robots, selected, lay.n_robots)
-            if slots.size == 0:
-                continue
-            cols.append(lay.input_columns(gp.robots[slots])[:, steps].ravel())
+        for gp, slots, robots in selected_groups(point, selected):
+            cols.append(lay.input_columns(robots)[:, steps].ravel())
             targets.append(-gp.inputs[slots][:, steps].ravel())
         if not cols:
             return self.empty(lay)

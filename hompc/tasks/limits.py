@@ -6,7 +6,7 @@ import numpy as np
 
 from hompc.linearisation import LinearisationPoint
 from hompc.task import Task
-from hompc.tasks.base import FleetTask, group_slots, scatter
+from hompc.tasks.base import FleetTask, scatter, selected_groups
 
 __all__ = ["InputLimits", "InputRateLimits"]
 
@@ -43,11 +43,7 @@ class InputLimits(FleetTask):
         selected = self.select_robots(lay.fleet)
         steps = self.select_steps(lay.horizon)
         Cs, ds = [], []
-        for gp in point.groups:
-            slots = group_slots(gp.robots, selected, lay.n_robots)
-            if slots.size == 0:
-                continue
-            robots = gp.robots[slots]
+        for gp, slots, robots in selected_groups(point, selected):
             cols = lay.input_columns(robots)[:, steps]  # (m, q, nu)
             u_bar = gp.inputs[slots][:, steps]
             u_max = np.stack([lay.fleet[i].input_max for i in robots])[:, None, :]
@@ -95,11 +91,7 @@ class InputRateLimits(FleetTask):
         selected = self.select_robots(lay.fleet)
         steps = self.select_steps(lay.horizon)
         Cs, ds = [], []
-        for gp in point.groups:
-            slots = group_slots(gp.robots, selected, lay.n_robots)
-            if slots.size == 0:
-                continue
-            robots = gp.robots[slots]
+        for gp, slots, robots in selected_groups(point, selected):
             m, nu = robots.size, gp.inputs.shape[2]
             cols = lay.input_columns(robots)  # (m, nc, nu)
             u_bar = gp.inputs[slots]
