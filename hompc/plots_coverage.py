@@ -13,7 +13,7 @@ import numpy as np
 from matplotlib.patches import Polygon, Rectangle
 
 from hompc.animation import animate_fleet
-from hompc.plots import robot_colors
+from hompc.plots import _axes, robot_colors
 from hompc.voronoi import voronoi_centroids
 
 __all__ = [
@@ -25,12 +25,6 @@ __all__ = [
     "switch_figure",
     "coverage_animation",
 ]
-
-
-def _axes(ax):
-    if ax is None:
-        _, ax = plt.subplots()
-    return ax
 
 
 def _step(result, t: float) -> int:

@@ -14,7 +14,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Circle
 
-from hompc.plots import plot_pair_distances, robot_colors
+from hompc.plots import _axes, plot_pair_distances, robot_colors
 
 __all__ = [
     "CENTROID_COLOR",
@@ -32,12 +32,6 @@ __all__ = [
 
 #: Colour of the centroid path (yellow in the paper's Figs. 5a and 6a).
 CENTROID_COLOR = "#e6b800"
-
-
-def _axes(ax):
-    if ax is None:
-        _, ax = plt.subplots()
-    return ax
 
 
 def draw_obstacles(ax, obstacles: Sequence[tuple[Sequence[float], float]]) -> list:

@@ -21,7 +21,7 @@ import numpy as np
 from hompc.errors import TaskError
 from hompc.sim import SimulationResult
 
-__all__ = ["Option", "Scenario", "ScenarioResult", "time_to_reach", "jsonable"]
+__all__ = ["Option", "METHOD", "Scenario", "ScenarioResult", "time_to_reach", "jsonable"]
 
 
 @dataclass(frozen=True)
@@ -51,6 +51,10 @@ class Option:
                 f"scenario {scenario!r}: {self.name} {value!r} is not one of {', '.join(map(str, self.choices))}"
             )
         return value
+
+
+#: The option every scenario has: strict priorities or the weighted baseline.
+METHOD = Option("method", "hierarchical", ("hierarchical", "weighted"), help="strict priorities or one weighted QP")
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ import numpy as np
 from hompc.models import Unicycle
 from hompc.mpc import HOMPC, TaskLevel
 from hompc.scenarios import register
-from hompc.scenarios.base import Option, Scenario, ScenarioResult, time_to_reach
+from hompc.scenarios.base import METHOD, Option, Scenario, ScenarioResult, time_to_reach
 from hompc.sim import simulate
 from hompc.tasks import Goal
 
@@ -108,7 +108,7 @@ SCENARIO = register(
         section="V-A1",
         summary="one unicycle, goal T_a above goals T_b and T_c (Fig. 1, Table I)",
         options=(
-            Option("method", "hierarchical", ("hierarchical", "weighted"), help="strict priorities or one weighted QP"),
+            METHOD,
             Option("kappa", 10.0, kind=float, help="weighted mode: w_a = 1, w_b = w_c = 1/kappa"),
         ),
         runner=lambda method, kappa: run(method, kappa),

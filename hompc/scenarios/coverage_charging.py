@@ -52,7 +52,7 @@ import numpy as np
 from hompc.models import Omnidirectional, RobotModel, Unicycle
 from hompc.mpc import HOMPC, TaskLevel, move_above
 from hompc.scenarios import register
-from hompc.scenarios.base import Option, Scenario, ScenarioResult, time_to_reach
+from hompc.scenarios.base import METHOD, Option, Scenario, ScenarioResult, time_to_reach
 from hompc.sim import Battery, Event, EventRecord, PriorityChange, SimulationResult, simulate
 from hompc.tasks import Coverage, Goal, InputMinimisation
 from hompc.voronoi import coverage_cost, voronoi_centroids
@@ -354,7 +354,7 @@ SCENARIO = register(
         section="V-B1",
         summary="six robots cover a square; robots 0 and 1 leave to charge (Figs. 3, 4)",
         options=(
-            Option("method", "hierarchical", ("hierarchical", "weighted"), help="strict priorities or one weighted QP"),
+            METHOD,
             Option("kappa", 10.0, kind=float, help="weighted mode: level weights kappa^-rank"),
             Option("fleet", "6u", tuple(FLEETS), help="6u: six unicycles (Fig. 3); 4u2o: four unicycles + two omni"),
             Option("switch", "battery", ("battery", "fixed"), help="battery threshold (paper) or fixed 15 s (code)"),

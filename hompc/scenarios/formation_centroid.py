@@ -49,7 +49,7 @@ from hompc.errors import TaskError
 from hompc.models import Omnidirectional
 from hompc.mpc import HOMPC, TaskLevel
 from hompc.scenarios import register
-from hompc.scenarios.base import Option, Scenario, ScenarioResult
+from hompc.scenarios.base import METHOD, Option, Scenario, ScenarioResult
 from hompc.sim import SimulationResult, simulate
 from hompc.tasks import CentroidVelocity, CollisionAvoidance, Formation, InputMinimisation, ObstacleAvoidance
 
@@ -220,7 +220,7 @@ SCENARIO = register(
         section="V-B2",
         summary="five omni robots: obstacle and collision avoidance, square formation, centroid velocity (Figs. 5, 6)",
         options=(
-            Option("method", "hierarchical", ("hierarchical", "weighted"), help="strict priorities or one weighted QP"),
+            METHOD,
             Option("order", "formation-first", ORDERS, help="formation above centroid (Fig. 5) or below (Fig. 6)"),
             Option("kappa", 10.0, kind=float, help="weighted mode: the task at position p weighs kappa^-p"),
         ),

@@ -18,7 +18,7 @@ import numpy as np
 from hompc.models import Unicycle
 from hompc.mpc import HOMPC, TaskLevel
 from hompc.scenarios import register
-from hompc.scenarios.base import Option, Scenario, ScenarioResult
+from hompc.scenarios.base import METHOD, Option, Scenario, ScenarioResult
 from hompc.sim import simulate
 from hompc.tasks import StateGoal
 
@@ -86,7 +86,7 @@ SCENARIO = register(
         section="V-A2",
         summary="one unicycle, x = 5 > x = -12 > y = 10 > y = -4 > theta = pi/4 (Fig. 2)",
         options=(
-            Option("method", "hierarchical", ("hierarchical", "weighted"), help="strict priorities or one weighted QP"),
+            METHOD,
             Option("kappa", 20.0, kind=float, help="weighted mode: task i weighted kappa^-i"),
             Option("sigma", 1e-6, kind=float, help="regularisation of eq. (9) / the weighted QP"),
         ),
