@@ -570,18 +570,24 @@ def coverage_mpc(n_robots: int, horizon: int, *, seed: int = 0, backend="quadpro
     return mpc, states
 
 
+WHOLE_SVD_MAX_COLUMNS = 1280
+"""Above this many columns the profile does not time the whole-dynamics SVD (it is not used)."""
+
+
 def profile_step(mpc, states, time_s: float = 0.0) -> dict:
     """Where the time of one MPC step goes, phase by phase (the step is not applied).
 
     Phases: ``linearise`` (nominal rollout and Jacobians), ``rows`` per task
     family (each task's :meth:`rows`, including the Voronoi partition of
     coverage), ``solve`` (the whole hierarchy) with its ``levels`` (each level's
-    QP plus its null-space update), and ``dynamics_svd`` (the SVD of the
-    dynamics rows alone, the largest matrix of the null-space update).
+    QP plus its null-space update), ``blocks`` (independent blocks the solver
+    found, :mod:`hompc.blocks`) and ``dynamics_svd`` (one SVD of all dynamics
+    rows as a single dense matrix: what solving the fleet whole would pay at
+    the first level; ``None`` above ``WHOLE_SVD_MAX_COLUMNS`` columns).
 
     Returns:
         ``{"linearise_s", "rows_s": {family: s}, "build_s", "solve_s", "levels": [[name, s], ...],
-        "dynamics_svd_s", "n", "rows"}``.
+        "dynamics_svd_s", "blocks", "n", "rows"}``.
     """
     from hompc.hqp import null_space
 
@@ -600,10 +606,13 @@ def profile_step(mpc, states, time_s: float = 0.0) -> dict:
     t3 = time.perf_counter()
     sol = mpc.solve(levels, weights)
     t4 = time.perf_counter()
-    A_dyn = levels[0].stacked().A
-    s = time.perf_counter()
-    null_space(A_dyn, mpc.tau)
-    svd = time.perf_counter() - s
+    # what one SVD of the whole dynamics block would cost (the split avoids it); skipped when huge
+    svd = None
+    if mpc.layout.n <= WHOLE_SVD_MAX_COLUMNS:
+        A_dyn = levels[0].stacked().dense().A
+        s = time.perf_counter()
+        null_space(A_dyn, mpc.tau)
+        svd = time.perf_counter() - s
     per_level = [[r.name, r.solve_time] for r in getattr(sol, "levels", [])]
     return {
         "linearise_s": t1 - t0,
@@ -613,6 +622,7 @@ def profile_step(mpc, states, time_s: float = 0.0) -> dict:
         "solve_s": t4 - t3,
         "levels": per_level,
         "dynamics_svd_s": svd,
+        "blocks": int(getattr(sol, "blocks", 1)),
         "n": int(mpc.layout.n),
         "rows": int(sum(lev.stacked().n_eq + lev.stacked().n_ineq for lev in levels)),
     }

@@ -25,13 +25,17 @@ bounded by :attr:`LevelReport.drift_bound`.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import quadprog
 
 from hompc.backends import QPFailure, QPInfeasible, get_backend
+from hompc.backends.quadprog_backend import QuadprogBackend
+from hompc.blocks import find_blocks
 from hompc.errors import InfeasibleError, SolverError, TaskError
 from hompc.qp import LevelProblem, WeightedProblem
 from hompc.task import Level, Task, as_levels
@@ -74,7 +78,8 @@ class LevelReport:
 
     ``rank`` is ``r`` of eq. (7) for this level, ``nullspace_dim`` the number of
     columns of ``N_p`` after it; ``held_rows``/``dropped_rows`` count the higher
-    inequality rows kept in / dropped from this level's QP; ``hold_tolerance``
+    inequality rows kept in / dropped from this level's QP (summed over the
+    independent blocks whose QP ran, see :mod:`hompc.blocks`); ``hold_tolerance``
     is the relative margin they were held with; ``solver`` names the QP solver
     that answered (empty when the level needed no QP); ``x_partial`` is ``N_{p-1} x_p``
     and ``x_global`` is ``x_bar_p`` of eq. (4).
@@ -138,6 +143,7 @@ class HierarchicalSolution:
     sigma: float
     tau: float
     solve_time: float
+    blocks: int = 1
 
     def priority_drift(self) -> float:
         """Largest worsening of any level's residual norms after that level was solved.
@@ -183,8 +189,9 @@ class HierarchicalSolution:
 
 
 def _level_residuals(task: Task, x: np.ndarray) -> tuple[float, float, np.ndarray]:
-    slack = task.ineq_violation(x)
-    return float(np.linalg.norm(task.eq_residual(x))), float(np.linalg.norm(slack)), slack
+    r = task.A @ x - task.b
+    slack = np.maximum(task.C @ x - task.d, 0.0)
+    return math.sqrt(float(r @ r)), math.sqrt(float(slack @ slack)), slack
 
 
 def solve_hierarchical(
@@ -197,13 +204,15 @@ def solve_hierarchical(
     drop_tolerance: float = 1e-10,
     max_hold_tolerance: float = 1e-5,
     fast_paths: bool = True,
+    split: bool | str = "auto",
 ) -> HierarchicalSolution:
     """Solve a strict-priority hierarchy of tasks, eqs. (4)-(13).
 
     Args:
         levels: priorities from the highest down; each item a :class:`Task`, a
             list of tasks sharing the level (stacked, equal weights), or a
-            :class:`Level` (stacked with relative weights).
+            :class:`Level` (stacked with relative weights). Task matrices may be
+            dense or ``scipy.sparse``.
         backend: ``"quadprog"`` (dense, fast), ``"cvxpy"`` (reads like the
             paper), another registered name, or a backend object.
         sigma: regularisation of eq. (9), added to the ``x_p`` block only.
@@ -221,6 +230,12 @@ def solve_hierarchical(
             sends every level to the backend (used to cross-check backends).
         drop_tolerance: a held row ``c`` is dropped when ``||c N|| <=
             drop_tolerance * ||c||``: it no longer touches a free variable.
+        split: solve independent blocks of variables separately (no row of any
+            level couples two blocks; see :mod:`hompc.blocks`), blocks of equal
+            shape batched. The same computation as the whole problem, smaller.
+            ``"auto"`` looks for blocks when some matrix is sparse or ``n >=
+            SPLIT_MIN_COLUMNS``; ``True`` always; ``False`` never (the whole
+            hierarchy as one block, used to cross-check).
 
     Returns:
         A :class:`HierarchicalSolution` with ``x`` and a per-level report.
@@ -237,145 +252,33 @@ def solve_hierarchical(
         raise TaskError(f"sigma must be positive and finite (eq. 9 needs Q_p > 0), got {sigma}")
     if not (tau >= 0 and np.isfinite(tau)):
         raise TaskError(f"tau must be non-negative and finite, got {tau}")
-    n = levs[0].n
-    x_bar = np.zeros(n)
-    N = np.eye(n)
-    held_C = np.zeros((0, n))
-    held_bound = np.zeros(0)
-    held_rows_of: list[tuple[int, int, int]] = []  # (level, start, stop) in held stack
-    row_allow = np.zeros(0)  # per held row: how much lower levels were allowed to raise it
-    eq_held: list[int] = []  # levels whose equalities shaped the null space
-    eq_allow = np.zeros(len(levs))  # per level: tau * (length of the later steps)
-    stacked: list[Task] = []
-    reports: list[LevelReport] = []
     t_start = time.perf_counter()
-    for i, lev in enumerate(levs):
-        task = lev.stacked()
-        stacked.append(task)
-        t0 = time.perf_counter()
-        nz = N.shape[1]
-        n_held = n_drop = 0
-        tol_used = 0.0
-        solver_used = ""
-        svd = None
-        dx = np.zeros(n)
-        # A level of inequalities that x_bar already satisfies has the unique optimum
-        # x_p = 0, mu_p = 0 (its cost sigma/2 ||x_p||^2 + 1/2 ||mu_p||^2 is zero there): no QP.
-        needs_qp = task.n_eq > 0 or (task.n_ineq > 0 and bool(np.any(task.C @ x_bar > task.d)))
-        if nz > 0 and needs_qp:
-            keep = np.zeros(0, dtype=bool)
-            if held_C.shape[0]:
-                row_norm = np.linalg.norm(held_C, axis=1)
-                keep = np.linalg.norm(held_C @ N, axis=1) > drop_tolerance * np.maximum(row_norm, 1e-300)
-            n_held = int(np.count_nonzero(keep))
-            n_drop = int(keep.size - n_held)
-            bound = held_bound[keep]
-            tol_used = hold_tolerance
-            z = None
-            if fast_paths and task.n_ineq == 0:
-                # Equalities only: the QP (8) without its inequality block is regularised least
-                # squares, solved in closed form from the SVD of A_p N_{p-1} (kept for eq. 6). If
-                # that point also satisfies the held rows it is the QP's optimum; otherwise the
-                # backend solves the level.
-                svd = np.linalg.svd(task.A @ N, full_matrices=True)
-                U, sv, Vt = svd
-                r = task.A @ x_bar - task.b
-                k = sv.size
-                z = -(Vt[:k].T @ ((sv / (sv * sv + sigma)) * (U[:, :k].T @ r)))
-                if n_held:
-                    lhs = held_C[keep] @ (x_bar + N @ z)
-                    if np.any(lhs > bound + hold_tolerance * np.maximum(1.0, np.abs(bound))):
-                        z = None
-                if z is not None:
-                    solver_used = "closed form"
-            if z is None:
-                while True:
-                    prob = LevelProblem(
-                        A=task.A,
-                        b=task.b,
-                        C=task.C,
-                        d=task.d,
-                        x_bar=x_bar,
-                        N=N,
-                        C_held=held_C[keep],
-                        held_bound=bound + tol_used * np.maximum(1.0, np.abs(bound)),
-                        sigma=sigma,
-                        name=lev.name,
-                        index=i,
-                    )
-                    try:
-                        z, _mu = be.solve_level(prob)
-                        solver_used = getattr(be, "last_solver", "") or be_name
-                        break
-                    except QPInfeasible as exc:
-                        # The level QP is feasible by construction (z = 0 with a large
-                        # slack satisfies every row), so "inconsistent" is round-off:
-                        # widen the hold margin and try again, up to max_hold_tolerance.
-                        if n_held and 0 < tol_used and tol_used * 100 <= max_hold_tolerance:
-                            tol_used *= 100
-                            continue
-                        failure = exc
-                    except QPFailure as exc:
-                        failure = exc
-                    raise SolverError(
-                        f"{failure}; sub-problem had {nz} free variables, {task.n_eq} equality rows, "
-                        f"{task.n_ineq} inequality rows and {n_held} held higher-priority rows "
-                        f"(hold tolerance {tol_used:g})",
-                        level=i,
-                        tasks=lev.names,
-                        backend=be_name,
-                    )
-            z = np.asarray(z, dtype=float).reshape(-1)
-            if z.shape != (nz,) or not np.all(np.isfinite(z)):
-                raise SolverError(
-                    f"backend returned x_p of shape {z.shape} with non-finite entries "
-                    f"or the wrong size (expected ({nz},))",
-                    level=i,
-                    tasks=lev.names,
-                    backend=be_name,
-                )
-            dx = N @ z
-            x_new = x_bar + dx
-            step = float(np.linalg.norm(dx))
-            # What this step may cost the higher levels (see LevelReport.drift_bound):
-            for j in eq_held:
-                eq_allow[j] += tau * step
-            if held_C.shape[0]:
-                row_allow[~keep] += drop_tolerance * np.linalg.norm(held_C[~keep], axis=1) * step
-            if n_held:
-                excess = held_C[keep] @ x_new - bound
-                allowed = (tol_used + 1e-7) * np.maximum(1.0, np.abs(bound))
-                row_allow[keep] += allowed
-                worst = int(np.argmax(excess - allowed))
-                if excess[worst] > allowed[worst]:
-                    owner = _owner(np.flatnonzero(keep)[worst], held_rows_of, levs)
-                    raise SolverError(
-                        f"the answer raises a held higher-priority inequality ({owner}) by "
-                        f"{excess[worst]:.3g} > {allowed[worst]:.3g}; strict priority would be lost",
-                        level=i,
-                        tasks=lev.names,
-                        backend=be_name,
-                    )
-            x_bar = x_new
-        # Re-read the held bounds from the actual solution, then hold this level (eq. 13).
-        if held_C.shape[0]:
-            held_bound = np.maximum(held_bound, held_C @ x_bar)
-        if task.n_ineq:
-            start = held_C.shape[0]
-            held_C = np.vstack([held_C, task.C])
-            held_bound = np.concatenate([held_bound, np.maximum(task.d, task.C @ x_bar)])
-            held_rows_of.append((i, start, held_C.shape[0]))
-            row_allow = np.concatenate([row_allow, np.zeros(task.n_ineq)])
-        rank = 0
-        if task.n_eq and nz > 0:
-            if svd is not None:  # eqs. (6)-(7) from the SVD the closed form already computed
-                rank = int(np.count_nonzero(svd[1] > tau))
-                V = svd[2][rank:].T
+    stacked = [lev.stacked() for lev in levs]
+    n, L = levs[0].n, len(levs)
+    if split not in (True, False, "auto"):
+        raise TaskError(f"split must be True, False or 'auto', got {split!r}")
+    blocks = None
+    if split is not False:
+        blocks = find_blocks(stacked, min_columns=SPLIT_MIN_COLUMNS if split == "auto" else 0)
+    opts = _Options(be, be_name, sigma, tau, hold_tolerance, drop_tolerance, max_hold_tolerance, fast_paths, levs)
+    out = _Record(n, L)
+    if blocks is None:
+        if any(getattr(t, "is_sparse", False) for t in stacked):
+            stacked = [t.dense() for t in stacked]
+        _solve_one([(t.A, t.b, t.C, t.d) for t in stacked], None, opts, out)
+        n_blocks = 1
+    else:
+        for group in blocks.groups:
+            if group.size == 1:
+                _solve_one([tuple(a[0] for a in lev) for lev in group.levels], group.cols[0], opts, out)
             else:
-                V, rank = null_space(task.A @ N, tau)
-            N = N @ V
-            eq_held.append(i)
-        eq_res, viol, slack = _level_residuals(task, x_bar)
+                _solve_group(group, opts, out)
+        n_blocks = blocks.n_blocks
+    x = out.x_global[-1]
+    reports = []
+    for i, (lev, task) in enumerate(zip(levs, stacked)):
+        eq_lvl, viol_lvl, _ = _level_residuals(task, out.x_global[i])
+        eq_res, viol, slack = _level_residuals(task, x)
         reports.append(
             LevelReport(
                 index=i,
@@ -386,27 +289,439 @@ def solve_hierarchical(
                 eq_residual=eq_res,
                 ineq_violation=viol,
                 slack=slack,
-                eq_residual_at_level=eq_res,
-                ineq_violation_at_level=viol,
-                rank=rank,
-                nullspace_dim=N.shape[1],
-                held_rows=n_held,
-                dropped_rows=n_drop,
-                hold_tolerance=tol_used,
-                solver=solver_used,
-                solve_time=time.perf_counter() - t0,
-                x_partial=dx,
-                x_global=x_bar.copy(),
+                eq_residual_at_level=eq_lvl,
+                ineq_violation_at_level=viol_lvl,
+                rank=int(out.rank[i]),
+                nullspace_dim=int(out.nullspace_dim[i]),
+                held_rows=int(out.held[i]),
+                dropped_rows=int(out.dropped[i]),
+                hold_tolerance=float(out.tol[i]),
+                solver=", ".join(out.solvers[i]),
+                solve_time=float(out.time[i]),
+                x_partial=out.x_global[i] - (out.x_global[i - 1] if i else 0.0),
+                x_global=out.x_global[i],
+                drift_bound=float(np.sqrt(out.bound_sq[i])),
             )
         )
     total = time.perf_counter() - t_start
-    for rep, task in zip(reports, stacked):
-        rep.eq_residual, rep.ineq_violation, rep.slack = _level_residuals(task, x_bar)
-    for lvl, start, stop in held_rows_of:
-        reports[lvl].drift_bound = float(np.linalg.norm(row_allow[start:stop]))
+    return HierarchicalSolution(
+        x=x, levels=reports, backend=be_name, sigma=sigma, tau=tau, solve_time=total, blocks=n_blocks
+    )
+
+
+SPLIT_MIN_COLUMNS = 48
+"""Dense hierarchies with fewer columns are solved whole (the block search would cost more than it saves)."""
+
+
+@dataclass
+class _Options:
+    be: object
+    be_name: str
+    sigma: float
+    tau: float
+    hold_tolerance: float
+    drop_tolerance: float
+    max_hold_tolerance: float
+    fast_paths: bool
+    levs: list
+
+
+class _Record:
+    """Per-level results of all blocks, assembled in the global columns."""
+
+    def __init__(self, n: int, L: int) -> None:
+        self.x_global = np.zeros((L, n))
+        self.rank = np.zeros(L, dtype=np.int64)
+        self.nullspace_dim = np.zeros(L, dtype=np.int64)
+        self.held = np.zeros(L, dtype=np.int64)
+        self.dropped = np.zeros(L, dtype=np.int64)
+        self.tol = np.zeros(L)
+        self.time = np.zeros(L)
+        self.bound_sq = np.zeros(L)
+        self.solvers: list[list[str]] = [[] for _ in range(L)]
+
+    def solver(self, level: int, names) -> None:
+        for name in names:
+            if name and name not in self.solvers[level]:
+                self.solvers[level].append(name)
+
+
+def _mv(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Batched matrix-vector product: (B, m, n) @ (B, n) -> (B, m)."""
+    return np.matmul(M, v[..., None])[..., 0]
+
+
+def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
+    """Run the hierarchy on one block (2-D arrays; ``cols=None`` is the whole ``x``).
+
+    The same steps as the batched :func:`_run`, written for a single problem
+    (fewer array operations per level, which is what small problems pay for).
+    """
+    nb = levels[0][0].shape[1]
+    x = np.zeros(nb)
+    N = None  # identity until the first equality level
+    held_C = np.zeros((0, nb))
+    held_bound = np.zeros(0)
+    held_of: list[tuple[int, int, int]] = []
+    row_allow = np.zeros(0)
+    eq_held: list[int] = []
+    eq_allow = np.zeros(len(levels))
+    for i, (A, b, C, d) in enumerate(levels):
+        t0 = time.perf_counter()
+        m, k, h = A.shape[0], C.shape[0], held_C.shape[0]
+        nz = nb if N is None else N.shape[1]
+        svd = None
+        AN = None
+        n_held = n_drop = 0
+        tol_used = 0.0
+        solver = ""
+        # A level of inequalities that x_bar already satisfies has the unique optimum
+        # x_p = 0, mu_p = 0 (its cost sigma/2 ||x_p||^2 + 1/2 ||mu_p||^2 is zero there): no QP.
+        needs = nz > 0 and (m > 0 or (k > 0 and bool(np.any(C @ x > d))))
+        if needs:
+            keep = np.ones(h, dtype=bool)
+            if h:
+                HN = held_C if N is None else held_C @ N
+                row_norm = np.sqrt(np.einsum("ij,ij->i", held_C, held_C))
+                keep = np.sqrt(np.einsum("ij,ij->i", HN, HN)) > opts.drop_tolerance * np.maximum(row_norm, 1e-300)
+            n_held = int(np.count_nonzero(keep))
+            n_drop = h - n_held
+            tol_used = opts.hold_tolerance
+            z = None
+            if opts.fast_paths and k == 0:
+                # Equalities only: regularised least squares in closed form from the SVD of
+                # A_p N_{p-1} (kept for eq. 6); the QP's optimum if it satisfies the held rows.
+                AN = A if N is None else A @ N
+                svd = np.linalg.svd(AN, full_matrices=True)
+                U, sv, Vt = svd
+                q = sv.size
+                z = -(Vt[:q].T @ ((sv / (sv * sv + opts.sigma)) * (U[:, :q].T @ (A @ x - b))))
+                if n_held:
+                    step = z if N is None else N @ z
+                    lhs = held_C[keep] @ (x + step)
+                    bound = held_bound[keep]
+                    if np.any(lhs > bound + opts.hold_tolerance * np.maximum(1.0, np.abs(bound))):
+                        z = None
+                if z is not None:
+                    solver = "closed form"
+            if z is None:
+                Nf = np.eye(nb) if N is None else N
+                z, tol_used, solver = _level_qp(i, A, b, C, d, x, Nf, held_C, held_bound, keep, opts)
+            dx = z if N is None else N @ z
+            x_new = x + dx
+            step = math.sqrt(float(dx @ dx))
+            # What this step may cost the higher levels (see LevelReport.drift_bound):
+            for j in eq_held:
+                eq_allow[j] += opts.tau * step
+            if h:
+                row_allow[~keep] += opts.drop_tolerance * np.linalg.norm(held_C[~keep], axis=1) * step
+            if n_held:
+                bound = held_bound[keep]
+                excess = held_C[keep] @ x_new - bound
+                allowed = (tol_used + 1e-7) * np.maximum(1.0, np.abs(bound))
+                row_allow[keep] += allowed
+                worst = int(np.argmax(excess - allowed))
+                if excess[worst] > allowed[worst]:
+                    _priority_lost(
+                        i, int(np.flatnonzero(keep)[worst]), excess[worst], allowed[worst], held_of, cols, opts
+                    )
+            x = x_new
+        # Re-read the held bounds from the actual solution, then hold this level (eq. 13).
+        if h:
+            held_bound = np.maximum(held_bound, held_C @ x)
+        if k:
+            held_C = np.vstack([held_C, C])
+            held_bound = np.concatenate([held_bound, np.maximum(d, C @ x)])
+            held_of.append((i, h, h + k))
+            row_allow = np.concatenate([row_allow, np.zeros(k)])
+        rank = 0
+        if m and nz > 0:
+            if svd is None:
+                svd = np.linalg.svd(A if N is None else A @ N, full_matrices=True)
+            rank = int(np.count_nonzero(svd[1] > opts.tau))
+            V = svd[2][rank:].T
+            N = V if N is None else N @ V
+            eq_held.append(i)
+        nz_after = nb if N is None else N.shape[1]
+        if cols is None:
+            out.x_global[i] = x
+        else:
+            out.x_global[i][cols] = x
+        out.rank[i] += rank
+        out.nullspace_dim[i] += nz_after
+        out.held[i] += n_held
+        out.dropped[i] += n_drop
+        out.tol[i] = max(out.tol[i], tol_used)
+        out.solver(i, (solver,))
+        out.time[i] += time.perf_counter() - t0
+    # drift bound of each level (see LevelReport.drift_bound); blocks combine as an l2 norm
+    bound = eq_allow.copy()
+    for lvl, lo, hi in held_of:
+        bound[lvl] += float(np.linalg.norm(row_allow[lo:hi]))
+    out.bound_sq += bound * bound
+
+
+def _priority_lost(level, row, excess, allowed, held_of, cols, opts: _Options):
+    owner = _owner(row, held_of, opts.levs)
+    where = "" if cols is None else f" (independent block of {len(cols)} variables)"
+    raise SolverError(
+        f"the answer raises a held higher-priority inequality ({owner}){where} by "
+        f"{excess:.3g} > {allowed:.3g}; strict priority would be lost",
+        level=level,
+        tasks=opts.levs[level].names,
+        backend=opts.be_name,
+    )
+
+
+def _solve_group(group, opts: _Options, out: _Record) -> None:
+    """Run the hierarchy on a stack of equal-shape blocks (batched); rank splits recurse."""
+    B, nb = group.cols.shape
+    state = {
+        "x": np.zeros((B, nb)),
+        "N": np.broadcast_to(np.eye(nb), (B, nb, nb)),
+        "C": np.zeros((B, 0, nb)),
+        "bound": np.zeros((B, 0)),
+        "allow": np.zeros((B, 0)),
+        "eq_allow": np.zeros((B, len(group.levels))),
+        "eq_held": [],
+        "held_of": [],
+    }
+    _run(group, np.arange(B), 0, state, opts, out)
+
+
+def _run(group, members: np.ndarray, start: int, st: dict, opts: _Options, out: _Record) -> None:
+    x, N, held_C, held_bound, row_allow, eq_allow = st["x"], st["N"], st["C"], st["bound"], st["allow"], st["eq_allow"]
+    eq_held, held_of = list(st["eq_held"]), list(st["held_of"])
+    cols = group.cols[members]
+    B = members.size
+    for i in range(start, len(group.levels)):
+        A, b, C, d = (a[members] for a in group.levels[i])
+        m, k = A.shape[1], C.shape[1]
+        t0 = time.perf_counter()
+        nz = N.shape[2]
+        h = held_C.shape[1]
+        svd = None
+        # A level of inequalities that x_bar already satisfies has the unique optimum
+        # x_p = 0, mu_p = 0 (its cost sigma/2 ||x_p||^2 + 1/2 ||mu_p||^2 is zero there): no QP.
+        if m:
+            needs = np.ones(B, dtype=bool)
+        elif k:
+            needs = np.any(_mv(C, x) > d, axis=1)
+        else:
+            needs = np.zeros(B, dtype=bool)
+        if nz == 0:
+            needs[:] = False
+        tol = np.where(needs, opts.hold_tolerance, 0.0)
+        keep = np.ones((B, h), dtype=bool)
+        solvers = [""] * B
+        if needs.any():
+            if h:
+                row_norm = np.linalg.norm(held_C, axis=2)
+                keep = np.linalg.norm(np.matmul(held_C, N), axis=2) > opts.drop_tolerance * np.maximum(row_norm, 1e-300)
+            z = np.zeros((B, nz))
+            qp = needs.copy()
+            if opts.fast_paths and k == 0:
+                # Equalities only: the QP (8) without its inequality block is regularised least
+                # squares, solved in closed form from the SVD of A_p N_{p-1} (kept for eq. 6). If
+                # that point also satisfies the held rows it is the QP's optimum; otherwise the
+                # backend solves the level.
+                svd = np.linalg.svd(np.matmul(A, N), full_matrices=True)
+                U, sv, Vt = svd
+                r = _mv(A, x) - b
+                q = sv.shape[1]
+                coef = (sv / (sv * sv + opts.sigma)) * np.einsum("bmq,bm->bq", U[:, :, :q], r)
+                z = -np.einsum("bqz,bq->bz", Vt[:, :q, :], coef)
+                ok = np.ones(B, dtype=bool)
+                if h:
+                    lhs = _mv(held_C, x + _mv(N, z))
+                    over = lhs > held_bound + opts.hold_tolerance * np.maximum(1.0, np.abs(held_bound))
+                    ok = ~np.any(over & keep, axis=1)
+                qp = needs & ~ok
+                for j in np.flatnonzero(needs & ok):
+                    solvers[j] = "closed form"
+            todo = np.flatnonzero(qp)
+            if todo.size and type(opts.be) is QuadprogBackend:
+                todo = _quadprog_batch(todo, A, b, C, d, x, N, held_C, held_bound, keep, opts, z, solvers)
+            for j in todo:
+                z[j], tol[j], solvers[j] = _level_qp(
+                    i, A[j], b[j], C[j], d[j], x[j], N[j], held_C[j], held_bound[j], keep[j], opts
+                )
+            dx = _mv(N, z)
+            x_new = x + dx
+            step = np.linalg.norm(dx, axis=1)
+            # What this step may cost the higher levels (see LevelReport.drift_bound):
+            for j in eq_held:
+                eq_allow[:, j] += opts.tau * step
+            if h:
+                row_allow = row_allow + np.where(
+                    keep, 0.0, opts.drop_tolerance * np.linalg.norm(held_C, axis=2) * step[:, None]
+                )
+                excess = _mv(held_C, x_new) - held_bound
+                allowed = (tol[:, None] + 1e-7) * np.maximum(1.0, np.abs(held_bound))
+                counted = keep & needs[:, None]
+                row_allow = row_allow + np.where(counted, allowed, 0.0)
+                bad = counted & (excess > allowed)
+                if bad.any():
+                    j, row = np.argwhere(bad)[0]
+                    _priority_lost(i, int(row), excess[j, row], allowed[j, row], held_of, cols[j], opts)
+            x = x_new
+        # Re-read the held bounds from the actual solution, then hold this level (eq. 13).
+        if h:
+            held_bound = np.maximum(held_bound, _mv(held_C, x))
+        if k:
+            held_C = np.concatenate([held_C, C], axis=1)
+            held_bound = np.concatenate([held_bound, np.maximum(d, _mv(C, x))], axis=1)
+            held_of.append((i, h, h + k))
+            row_allow = np.concatenate([row_allow, np.zeros((B, k))], axis=1)
+        rank = np.zeros(B, dtype=np.int64)
+        split_by_rank = None
+        if m and nz > 0:
+            if svd is None:
+                svd = np.linalg.svd(np.matmul(A, N), full_matrices=True)
+            rank = np.count_nonzero(svd[1] > opts.tau, axis=1)
+            eq_held.append(i)
+            if np.all(rank == rank[0]):
+                N = np.matmul(N, np.swapaxes(svd[2][:, rank[0] :, :], 1, 2))
+            else:
+                split_by_rank = svd[2]
+        held_count = np.where(needs, keep.sum(axis=1), 0)
+        out.x_global[i][cols] = x
+        out.rank[i] += rank.sum()
+        out.held[i] += held_count.sum()
+        out.dropped[i] += np.where(needs, h - held_count, 0).sum()
+        out.tol[i] = max(out.tol[i], float(tol.max(initial=0.0)))
+        out.solver(i, solvers)
+        if split_by_rank is not None:
+            out.time[i] += time.perf_counter() - t0
+            for r in np.unique(rank):
+                sub = np.flatnonzero(rank == r)
+                Ns = np.matmul(N[sub], np.swapaxes(split_by_rank[sub][:, r:, :], 1, 2))
+                out.nullspace_dim[i] += sub.size * Ns.shape[2]
+                st_sub = {
+                    "x": x[sub],
+                    "N": Ns,
+                    "C": held_C[sub],
+                    "bound": held_bound[sub],
+                    "allow": row_allow[sub],
+                    "eq_allow": eq_allow[sub],
+                    "eq_held": eq_held,
+                    "held_of": held_of,
+                }
+                _run(group, members[sub], i + 1, st_sub, opts, out)
+            return
+        out.nullspace_dim[i] += B * N.shape[2]
+        out.time[i] += time.perf_counter() - t0
+    # drift bounds of this batch, combined over blocks as an l2 norm (the level's residual is one)
+    bound = np.zeros((B, len(group.levels)))
+    for lvl, lo, hi in held_of:
+        bound[:, lvl] += np.linalg.norm(row_allow[:, lo:hi], axis=1)
     for j in eq_held:
-        reports[j].drift_bound += eq_allow[j]
-    return HierarchicalSolution(x=x_bar, levels=reports, backend=be_name, sigma=sigma, tau=tau, solve_time=total)
+        bound[:, j] += eq_allow[:, j]
+    out.bound_sq += np.sum(bound * bound, axis=0)
+
+
+def _quadprog_batch(todo, A, b, C, d, x, N, held_C, held_bound, keep, opts: _Options, z, solvers) -> np.ndarray:
+    """The level QPs (8) of several blocks, matrices (9)-(12) assembled batched, quadprog per block.
+
+    The same matrices as :func:`hompc.qp.level_qp_matrices` (held rows per block
+    selected by ``keep``), written into ``z``; returns the blocks quadprog
+    rejected, for :func:`_level_qp` and its retry ladder.
+    """
+    A, b, C, d, xs, Ns = A[todo], b[todo], C[todo], d[todo], x[todo], N[todo]
+    s, k, nz = todo.size, C.shape[1], Ns.shape[2]
+    AN = np.matmul(A, Ns)
+    ANt = np.swapaxes(AN, 1, 2)
+    Q = np.zeros((s, nz + k, nz + k))
+    Q[:, :nz, :nz] = np.matmul(ANt, AN) + opts.sigma * np.eye(nz)
+    Q[:, nz:, nz:] = np.eye(k)
+    Q = 0.5 * (Q + np.swapaxes(Q, 1, 2))
+    p = np.zeros((s, nz + k))
+    p[:, :nz] = _mv(ANt, _mv(A, xs) - b)
+    bound = held_bound[todo]
+    h = bound.shape[1]
+    G = np.zeros((s, 2 * k + h, nz + k))
+    G[:, :k, :nz] = np.matmul(C, Ns)
+    G[:, :k, nz:] = -np.eye(k)
+    G[:, k : 2 * k, nz:] = -np.eye(k)
+    G[:, 2 * k :, :nz] = np.matmul(held_C[todo], Ns)
+    rhs = np.concatenate(
+        [
+            d - _mv(C, xs),
+            np.zeros((s, k)),
+            bound + opts.hold_tolerance * np.maximum(1.0, np.abs(bound)) - _mv(held_C[todo], xs),
+        ],
+        axis=1,
+    )
+    rows = np.ones((s, 2 * k + h), dtype=bool)
+    rows[:, 2 * k :] = keep[todo]
+    failed = []
+    for a, j in enumerate(todo):
+        r = rows[a]
+        try:
+            xi = quadprog.solve_qp(Q[a], -p[a], np.ascontiguousarray(-G[a][r].T), -rhs[a][r], 0)[0]
+        except ValueError:
+            failed.append(j)  # the general path retries with a wider hold margin or reports
+            continue
+        z[j] = xi[:nz]
+        solvers[j] = "quadprog"
+    return np.asarray(failed, dtype=np.int64)
+
+
+def _level_qp(i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts: _Options):
+    """One level's QP (8) through the backend, with the hold-tolerance retry ladder.
+
+    Returns ``(z, hold tolerance used, solver name)``.
+    """
+    lev = opts.levs[i]
+    bound = held_bound[keep]
+    n_held = bound.size
+    tol_used = opts.hold_tolerance
+    nz = N.shape[1]
+    while True:
+        prob = LevelProblem(
+            A=A,
+            b=b,
+            C=C,
+            d=d,
+            x_bar=x_bar,
+            N=N,
+            C_held=held_C[keep],
+            held_bound=bound + tol_used * np.maximum(1.0, np.abs(bound)),
+            sigma=opts.sigma,
+            name=lev.name,
+            index=i,
+        )
+        try:
+            z, _mu = opts.be.solve_level(prob)
+            solver = getattr(opts.be, "last_solver", "") or opts.be_name
+            break
+        except QPInfeasible as exc:
+            # The level QP is feasible by construction (z = 0 with a large
+            # slack satisfies every row), so "inconsistent" is round-off:
+            # widen the hold margin and try again, up to max_hold_tolerance.
+            if n_held and 0 < tol_used and tol_used * 100 <= opts.max_hold_tolerance:
+                tol_used *= 100
+                continue
+            failure = exc
+        except QPFailure as exc:
+            failure = exc
+        raise SolverError(
+            f"{failure}; sub-problem had {nz} free variables, {A.shape[0]} equality rows, "
+            f"{C.shape[0]} inequality rows and {n_held} held higher-priority rows "
+            f"(hold tolerance {tol_used:g})",
+            level=i,
+            tasks=lev.names,
+            backend=opts.be_name,
+        )
+    z = np.asarray(z, dtype=float).reshape(-1)
+    if z.shape != (nz,) or not np.all(np.isfinite(z)):
+        raise SolverError(
+            f"backend returned x_p of shape {z.shape} with non-finite entries or the wrong size (expected ({nz},))",
+            level=i,
+            tasks=lev.names,
+            backend=opts.be_name,
+        )
+    return z, tol_used, solver
 
 
 def _owner(row: int, held_rows_of, levs) -> str:

@@ -11,18 +11,24 @@ Jacobians, the last applied inputs (for the first rate-limit step) and the
 optimisation-vector :class:`~hompc.layout.Layout`.
 
 Everything is computed per robot type with one mapped CasADi call
-(:meth:`~hompc.models.RobotModel.linearise_rollout`).
+(:meth:`~hompc.models.RobotModel.linearise_rollout`). For the built-in
+:class:`~hompc.models.RobotModel` the call's seven outputs are packed into one
+vector by a cached wrapper function, so that only one CasADi matrix is
+converted to numpy per type and step (the values are the same).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from weakref import WeakKeyDictionary
 
+import casadi as ca
 import numpy as np
 
 from hompc.errors import TaskError
 from hompc.layout import Layout
+from hompc.models import RobotModel
 
 __all__ = ["GroupPoint", "LinearisationPoint", "Plan"]
 
@@ -116,10 +122,9 @@ class LinearisationPoint:
         groups = []
         for group in layout.groups:
             idx = group.robots
-            out = group.model.linearise_rollout(
-                np.stack([states[i] for i in idx]), np.stack([inputs[i] for i in idx]), dt
-            )
-            groups.append(GroupPoint(robots=idx, inputs=np.stack([inputs[i] for i in idx]), **out))
+            S0 = np.array([states[i] for i in idx])
+            U = np.array([inputs[i] for i in idx])
+            groups.append(GroupPoint(robots=idx, inputs=U, **_linearise(group.model, "rollout", S0, U, dt)))
         return cls._assemble(layout, groups, dt, time, last_inputs)
 
     @classmethod
@@ -155,8 +160,9 @@ class LinearisationPoint:
         groups = []
         for group in layout.groups:
             idx = group.robots
-            out = group.model.linearise_along(np.stack([S[i] for i in idx]), np.stack([inputs[i] for i in idx]), dt)
-            groups.append(GroupPoint(robots=idx, inputs=np.stack([inputs[i] for i in idx]), **out))
+            U = np.array([inputs[i] for i in idx])
+            out = _linearise(group.model, "along", np.array([S[i] for i in idx]), U, dt)
+            groups.append(GroupPoint(robots=idx, inputs=U, **out))
         return cls._assemble(layout, groups, dt, time, last_inputs)
 
     @classmethod
@@ -168,22 +174,7 @@ class LinearisationPoint:
             if group.model.position is not None:
                 positions[gp.robots] = gp.states[:, :, list(group.model.position)]
                 velocities[gp.robots] = gp.velocity
-        if last_inputs is None:
-            last = [None] * nr
-        else:
-            if len(last_inputs) != nr:
-                raise TaskError(f"{len(last_inputs)} last inputs for {nr} robots")
-            last = []
-            for i, (model, u) in enumerate(zip(layout.fleet, last_inputs)):
-                if u is None:
-                    last.append(None)
-                    continue
-                arr = np.asarray(u, dtype=float).reshape(-1)
-                if arr.shape != (model.n_inputs,):
-                    raise TaskError(
-                        f"robot {i} ({model.name}): last input has shape {arr.shape}, expected ({model.n_inputs},)"
-                    )
-                last.append(arr)
+        last = _check_last_inputs(layout, last_inputs)
         return cls(
             layout=layout,
             dt=float(dt),
@@ -236,6 +227,68 @@ class LinearisationPoint:
         return Plan(states, inputs)
 
 
+def _check_last_inputs(layout: Layout, last_inputs) -> list[np.ndarray | None]:
+    """Validate the last applied inputs: per robot a (nu_i,) vector or ``None``."""
+    nr = layout.n_robots
+    if last_inputs is None:
+        return [None] * nr
+    if len(last_inputs) != nr:
+        raise TaskError(f"{len(last_inputs)} last inputs for {nr} robots")
+    last = []
+    for i, (model, u) in enumerate(zip(layout.fleet, last_inputs)):
+        if u is None:
+            last.append(None)
+            continue
+        arr = np.asarray(u, dtype=float).reshape(-1)
+        if arr.shape != (model.n_inputs,):
+            raise TaskError(f"robot {i} ({model.name}): last input has shape {arr.shape}, expected ({model.n_inputs},)")
+        last.append(arr)
+    return last
+
+
+#: Per model-functions object: ``{(kind, horizon, count): packed casadi.Function}``.
+_PACKED: WeakKeyDictionary = WeakKeyDictionary()
+
+
+def _linearise(model: RobotModel, kind: str, states: np.ndarray, inputs: np.ndarray, dt: float) -> dict:
+    """``model.linearise_rollout`` (kind ``"rollout"``) or ``model.linearise_along`` (``"along"``).
+
+    For a model that does not override those methods (or ``_unpack``), the mapped
+    CasADi function is wrapped once in a function returning all seven outputs
+    stacked in one dense column: one conversion to numpy instead of seven. Same
+    function, same numbers; the pieces are unpacked by the model's ``_unpack``.
+    """
+    method = "linearise_rollout" if kind == "rollout" else "linearise_along"
+    cls = type(model)
+    if getattr(cls, method) is not getattr(RobotModel, method) or cls._unpack is not RobotModel._unpack:
+        return getattr(model, method)(states, inputs, dt)
+    m, nc, nu = inputs.shape
+    ns = model.n_states
+    fns = model.functions
+    per_model = _PACKED.get(fns)
+    if per_model is None:
+        per_model = _PACKED[fns] = {}
+    key = (kind, nc, m)
+    entry = per_model.get(key)
+    if entry is None:
+        fun = fns.rollout_and_linearise(nc, m) if kind == "rollout" else fns.along(nc, m)
+        symbols = [ca.MX.sym(f"in{k}", fun.sparsity_in(k)) for k in range(fun.n_in())]
+        outs = fun(*symbols)
+        packed = ca.Function(f"packed_{kind}", symbols, [ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs])])
+        entry = per_model[key] = (packed, [fun.size_out(k) for k in range(fun.n_out())])
+    packed, shapes = entry
+    if kind == "rollout":
+        args = (states.T, inputs.reshape(m * nc, nu).T, dt)
+    else:
+        args = (states.reshape(m * (nc + 1), ns).T, inputs.reshape(m * nc, nu).T, dt)
+    flat = packed(*args).full().reshape(-1)
+    pieces, start = [], 0
+    for rows, cols in shapes:  # ca.vec is column-major: each piece is its (rows, cols) matrix, transposed
+        pieces.append(flat[start : start + rows * cols].reshape(cols, rows).T)
+        start += rows * cols
+    return model._unpack(pieces, m, nc)
+
+
 def check_states(layout: Layout, states) -> list[np.ndarray]:
     """Validate measured states: one finite (ns_i,) vector per robot."""
     if isinstance(states, np.ndarray) and states.ndim == 2 and len(set(layout.n_states.tolist())) == 1:
@@ -245,6 +298,14 @@ def check_states(layout: Layout, states) -> list[np.ndarray]:
     states = list(states)
     if len(states) != layout.n_robots:
         raise TaskError(f"got {len(states)} states for a fleet of {layout.n_robots} robots")
+    # Fast path: shapes robot by robot, finiteness in one reduction; any problem -> the loop below,
+    # which raises for the first bad robot.
+    try:
+        out = [np.asarray(s, dtype=float).reshape(-1) for s in states]
+    except (TypeError, ValueError):
+        out = None
+    if out is not None and all(a.shape == (m.n_states,) for m, a in zip(layout.fleet, out)) and _all_finite(out):
+        return out
     out = []
     for i, (model, s) in enumerate(zip(layout.fleet, states)):
         arr = np.asarray(s, dtype=float).reshape(-1)
@@ -264,6 +325,12 @@ def _check_inputs(layout: Layout, inputs) -> list[np.ndarray]:
     nc = layout.horizon
     if len(inputs) != layout.n_robots:
         raise TaskError(f"got {len(inputs)} nominal input sequences for {layout.n_robots} robots")
+    try:  # fast path as in check_states
+        out = [np.asarray(u, dtype=float) for u in inputs]
+    except (TypeError, ValueError):
+        out = None
+    if out is not None and all(a.shape == (nc, m.n_inputs) for m, a in zip(layout.fleet, out)) and _all_finite(out):
+        return out
     out = []
     for i, (model, u) in enumerate(zip(layout.fleet, inputs)):
         arr = np.asarray(u, dtype=float)
@@ -275,3 +342,10 @@ def _check_inputs(layout: Layout, inputs) -> list[np.ndarray]:
             raise TaskError(f"robot {i} ({model.name}): nominal inputs have NaN or infinite entries")
         out.append(arr)
     return out
+
+
+def _all_finite(arrays: list[np.ndarray]) -> bool:
+    """True if every entry of every array is finite (a sum that overflows gives a false ``False``)."""
+    if len(arrays) == 1:
+        return bool(np.isfinite(np.add.reduce(arrays[0], axis=None)))
+    return bool(np.isfinite(np.add.reduce(np.concatenate([a.reshape(-1) for a in arrays]))))

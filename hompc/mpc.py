@@ -215,7 +215,9 @@ class HOMPC:
             last applied input (see :class:`~hompc.tasks.InputRateLimits`).
         initial_inputs: per robot, the input "applied" before the first step
             (default zeros: at rest); also the first nominal input.
-        backend, sigma, tau: solver settings (:func:`hompc.solve_hierarchical`).
+        backend, sigma, tau, split: solver settings (:func:`hompc.solve_hierarchical`);
+            with ``split`` robots that no task couples are solved as independent
+            blocks (exactly the same plan, much faster for large fleets).
 
     Raises:
         TaskError: empty fleet, bad horizon or dt, unknown mode, a task that
@@ -236,6 +238,7 @@ class HOMPC:
         backend="quadprog",
         sigma: float = 1e-6,
         tau: float = 1e-6,
+        split="auto",
     ) -> None:
         self.layout = Layout(fleet, horizon)
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
@@ -245,6 +248,7 @@ class HOMPC:
         self.backend = backend
         self.sigma = sigma
         self.tau = tau
+        self.split = split
         self.dynamics = Dynamics()
         self.input_limits = InputLimits()
         self.rate_limits = InputRateLimits(tie_first=tie_first_rate)
@@ -370,7 +374,7 @@ class HOMPC:
     def solve(self, levels: list[Level], weights: list[float]) -> HierarchicalSolution | WeightedSolution:
         """Solve the levels in the current mode."""
         if self.mode == "hierarchical":
-            return solve_hierarchical(levels, backend=self.backend, sigma=self.sigma, tau=self.tau)
+            return solve_hierarchical(levels, backend=self.backend, sigma=self.sigma, tau=self.tau, split=self.split)
         return solve_weighted(levels, weights, backend=self.backend, sigma=self.sigma)
 
     def step(self, states, time: float = 0.0) -> StepResult:

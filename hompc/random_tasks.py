@@ -21,7 +21,7 @@ import numpy as np
 
 from hompc.task import Task
 
-__all__ = ["KINDS", "Spec", "build", "random_spec"]
+__all__ = ["KINDS", "Spec", "build", "random_spec", "block_diagonal"]
 
 KINDS = ("eq", "ineq", "both", "empty", "rank_deficient", "conflict", "contradictory")
 
@@ -85,3 +85,50 @@ def random_spec(rng: np.random.Generator, max_n: int = 8, max_levels: int = 20) 
     n = int(rng.integers(1, max_n + 1))
     m = int(rng.integers(1, max_levels + 1))
     return Spec(n, tuple(str(k) for k in rng.choice(KINDS, size=m)), int(rng.integers(1 << 30)))
+
+
+def block_diagonal(hierarchies: list[list[Task]], seed: int = 0) -> tuple[list[Task], list[dict]]:
+    """One hierarchy made of independent ones (for the tests of :mod:`hompc.blocks`).
+
+    Level ``p`` stacks level ``p`` of every hierarchy (a shorter hierarchy
+    contributes no rows); the columns of all hierarchies are shuffled together
+    and so are the rows of each level, so the blocks are not contiguous.
+
+    Returns:
+        ``(tasks, parts)``; ``parts[j]`` has ``"cols"`` (the columns of
+        hierarchy ``j``) and, per level, ``"eq"`` / ``"ineq"`` row indices.
+    """
+    rng = np.random.default_rng(seed)
+    sizes = [h[0].n for h in hierarchies]
+    n = int(sum(sizes))
+    perm = rng.permutation(n)
+    parts = []
+    start = 0
+    for s in sizes:
+        parts.append({"cols": np.sort(perm[start : start + s]), "eq": [], "ineq": []})
+        start += s
+    L = max(len(h) for h in hierarchies)
+    tasks = []
+    for p in range(L):
+        As, bs, Cs, ds, owners_eq, owners_in = [], [], [], [], [], []
+        for j, h in enumerate(hierarchies):
+            if p >= len(h):
+                continue
+            t, cols = h[p], parts[j]["cols"]
+            A = np.zeros((t.n_eq, n))
+            A[:, cols] = t.A
+            C = np.zeros((t.n_ineq, n))
+            C[:, cols] = t.C
+            As.append(A), bs.append(t.b), Cs.append(C), ds.append(t.d)
+            owners_eq += [j] * t.n_eq
+            owners_in += [j] * t.n_ineq
+        A, b = np.vstack([np.zeros((0, n)), *As]), np.concatenate([np.zeros(0), *bs])
+        C, d = np.vstack([np.zeros((0, n)), *Cs]), np.concatenate([np.zeros(0), *ds])
+        pe, pi = rng.permutation(A.shape[0]), rng.permutation(C.shape[0])
+        A, b, C, d = A[pe], b[pe], C[pi], d[pi]
+        oe, oi = np.asarray(owners_eq, dtype=int)[pe], np.asarray(owners_in, dtype=int)[pi]
+        for j, part in enumerate(parts):
+            part["eq"].append(np.flatnonzero(oe == j))
+            part["ineq"].append(np.flatnonzero(oi == j))
+        tasks.append(Task(A=A, b=b, C=C, d=d, name=f"L{p}"))
+    return tasks, parts

@@ -36,7 +36,7 @@ def test_rtf_sweep_runs_unchanged_on_a_local_dask_cluster():
 
 def test_cell_over_budget_is_reported_not_dropped():
     """A cell that cannot finish in its time budget is stopped and comes back marked as such."""
-    (rec,) = bench_rtf(robots=[200], horizons=[8], steps=2, warmup=1, budget_s=4.0, workers=1)
+    (rec,) = bench_rtf(robots=[200], horizons=[8], steps=100, warmup=1, budget_s=1.0, workers=1)
     assert rec["status"] == "over budget"
     assert rec["steps"] < rec["steps_planned"]
     assert rec["elapsed_s"] < 10.0

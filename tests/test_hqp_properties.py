@@ -5,21 +5,13 @@ levels drawn from conflicting, rank-deficient, contradictory, inequality-only
 and empty kinds. Hypothesis draws the structure; a seed draws the numbers.
 """
 
-import os
-
 import numpy as np
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from hompc import solve_hierarchical
 from hompc.check import compare_levels, level_disagreement, sigma_limit, solution_scale, solve_lexicographic
 from hompc.random_tasks import KINDS, Spec, build
-
-settings.register_profile(
-    "ci", max_examples=300, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow]
-)
-settings.register_profile("explore", max_examples=2000, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-settings.load_profile(os.environ.get("HOMPC_HYPOTHESIS_PROFILE", "ci"))
 
 specs = st.builds(
     Spec,

@@ -18,14 +18,32 @@ Selection rules shared by all tasks:
 
 Selections are checked by :meth:`FleetTask.validate` when the task joins an
 MPC, so a wrong index fails early with the task's name in the message.
+
+Dense or sparse rows: every row matrix has ``n = layout.n`` columns (the
+whole fleet's vector). Below :data:`SPARSE_MIN_COLUMNS` columns the tasks
+write dense ``numpy`` matrices, from there on ``scipy.sparse.csr_array``
+(:func:`scatter`, :func:`stack_rows`): a task touches a handful of columns per
+row, so for a large fleet the dense matrices are almost all zeros.
+
+Speed: the index arrays of a task's rows depend only on the layout and the
+selection, so tasks keep them (and constant matrices) in a per-task cache
+(:meth:`FleetTask.cache`) that is dropped when the layout changes, and
+resolved selections are cached per fleet and horizon (dropped when
+``robots`` or ``steps`` is assigned). The rows are then built with
+:meth:`Task._rows <hompc.task.Task>` through :func:`rows_task`, which skips
+the shape checks (the task code guarantees the shapes) but still rejects
+non-finite values with the usual :class:`~hompc.errors.TaskError`.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import math
+from collections.abc import Callable, Sequence
 from typing import ClassVar
+from weakref import WeakKeyDictionary
 
 import numpy as np
+import scipy.sparse as sp
 
 from hompc.errors import TaskError
 from hompc.layout import Layout
@@ -33,7 +51,32 @@ from hompc.linearisation import LinearisationPoint
 from hompc.models import RobotModel
 from hompc.task import Task
 
-__all__ = ["FleetTask", "scatter", "all_pairs", "group_slots"]
+__all__ = [
+    "FleetTask",
+    "SPARSE_MIN_COLUMNS",
+    "use_sparse",
+    "Scatter",
+    "scatter",
+    "stack_rows",
+    "rows_task",
+    "all_finite",
+    "layout_cache",
+    "all_pairs",
+    "group_slots",
+    "group_selection",
+]
+
+#: Row matrices with at least this many columns are ``scipy.sparse.csr_array``,
+#: narrower ones dense ``numpy`` arrays (read at every call: tests may change it).
+SPARSE_MIN_COLUMNS = 512
+
+#: Entries kept per cache (per task, or per layout for :func:`layout_cache`) before it is emptied.
+_CACHE_LIMIT = 64
+
+
+def use_sparse(n_cols: int) -> bool:
+    """Whether rows with ``n_cols`` columns are written sparse (``n_cols >= SPARSE_MIN_COLUMNS``)."""
+    return n_cols >= SPARSE_MIN_COLUMNS
 
 
 class FleetTask:
@@ -58,13 +101,66 @@ class FleetTask:
         self.name = name if name is not None else self.default_name
 
     # -- selection -------------------------------------------------------------------
+    @property
+    def robots(self):
+        """The robot selection as given (see module docstring); assigning it drops the caches."""
+        return self._robots
+
+    @robots.setter
+    def robots(self, value) -> None:
+        self._robots = value
+        self.clear_cache()
+
+    @property
+    def steps(self):
+        """The step selection as given (see module docstring); assigning it drops the caches."""
+        return self._steps
+
+    @steps.setter
+    def steps(self, value) -> None:
+        self._steps = value
+        self.clear_cache()
+
+    def clear_cache(self) -> None:
+        """Forget cached selections and row structures (call after changing a selection in place)."""
+        self._robot_sel = None
+        self._step_sel = None
+        self._row_cache = None
+
     def select_robots(self, fleet: Sequence[RobotModel]) -> np.ndarray:
-        """Fleet indices of the robots this task constrains, (m,)."""
-        return resolve_robots(self.robots, fleet, self.name)
+        """Fleet indices of the robots this task constrains, (m,), read-only.
+
+        Cached for a fleet given as a tuple (as :attr:`Layout.fleet <hompc.layout.Layout>` is).
+        """
+        hit = self.__dict__.get("_robot_sel")
+        if hit is not None and hit[0] is fleet:
+            return hit[1]
+        idx = resolve_robots(self._robots, fleet, self.name)
+        idx.setflags(write=False)
+        if isinstance(fleet, tuple):
+            self._robot_sel = (fleet, idx)
+        return idx
 
     def select_steps(self, horizon: int) -> np.ndarray:
-        """Horizon steps this task constrains, increasing, (q,)."""
-        return resolve_steps(self.steps, horizon, self.step_kind, self.name)
+        """Horizon steps this task constrains, increasing, (q,), read-only (cached per horizon)."""
+        hit = self.__dict__.get("_step_sel")
+        if hit is not None and hit[0] == horizon:
+            return hit[1]
+        steps = resolve_steps(self._steps, horizon, self.step_kind, self.name)
+        steps.setflags(write=False)
+        self._step_sel = (horizon, steps)
+        return steps
+
+    def cache(self, layout: Layout) -> dict:
+        """This task's cache of row structures for ``layout`` (emptied when the layout changes).
+
+        Keys must hold everything the cached value depends on besides the
+        layout and the (cached) selections, e.g. the number of obstacles.
+        """
+        entry = self.__dict__.get("_row_cache")
+        if entry is None or entry[0] is not layout or len(entry[1]) > _CACHE_LIMIT:
+            entry = self._row_cache = (layout, {})
+        return entry[1]
 
     def validate(self, fleet: Sequence[RobotModel], horizon: int) -> None:
         """Check the task against a fleet and horizon.
@@ -93,7 +189,7 @@ class FleetTask:
 
     def empty(self, layout: Layout) -> Task:
         """A task with no rows (nothing to do at this step)."""
-        return Task(A=np.zeros((0, layout.n)), b=np.zeros(0), name=self.name, n=layout.n)
+        return Task._rows(self.name, layout.n)
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, robots={self.robots!r}, steps={self.steps!r})"
@@ -164,16 +260,151 @@ def resolve_pairs(pairs, fleet: Sequence[RobotModel], name: str) -> np.ndarray:
     return arr.astype(int)
 
 
-def scatter(n_rows: int, n_cols: int, rows, cols, values) -> np.ndarray:
-    """Dense (n_rows, n_cols) matrix from coordinate triplets; entries with ``col < 0`` are dropped.
+class Scatter:
+    """Fixed coordinates of an (n_rows, n_cols) matrix, filled with new values at every call.
 
-    Duplicate coordinates add up. ``rows``, ``cols`` and ``values`` broadcast to one shape.
+    ``Scatter(n_rows, n_cols, rows, cols)(values)`` equals
+    ``scatter(n_rows, n_cols, rows, cols, values)``: entries with ``col < 0``
+    are dropped, duplicate coordinates add up, the result is dense below
+    :data:`SPARSE_MIN_COLUMNS` columns and a canonical ``csr_array`` otherwise.
+    The index work (dropping, flattening, sorting into CSR order) is done
+    once, so a task can keep the object in its cache and only pass new values.
+
+    Args:
+        rows, cols: integer coordinates, broadcast to one shape; ``values``
+            passed at call time are flattened in the same (C) order.
+    """
+
+    __slots__ = ("n_rows", "n_cols", "size", "keep", "flat", "_csr")
+
+    def __init__(self, n_rows: int, n_cols: int, rows, cols) -> None:
+        rows, cols = np.broadcast_arrays(np.asarray(rows), np.asarray(cols))
+        rows, cols = rows.ravel(), cols.ravel()
+        keep = cols >= 0
+        self.n_rows, self.n_cols, self.size = int(n_rows), int(n_cols), cols.size
+        if keep.all():
+            self.keep = None
+        else:
+            self.keep = keep
+            rows, cols = rows[keep], cols[keep]
+        self.flat = rows.astype(np.int64) * self.n_cols + cols
+        self._csr = None
+
+    @property
+    def nnz(self) -> int:
+        """Number of kept coordinates (before duplicates are summed)."""
+        return self.flat.size
+
+    def __call__(self, values) -> np.ndarray | sp.csr_array:
+        values = np.asarray(values, dtype=float)
+        if values.shape != (self.size,):
+            values = np.broadcast_to(values, (self.size,)) if values.ndim == 0 else values.reshape(self.size)
+        if self.keep is not None:
+            values = values[self.keep]
+        if use_sparse(self.n_cols):
+            return self._sparse(values)
+        if not self.flat.size:  # (bincount of nothing is an integer array)
+            return np.zeros((self.n_rows, self.n_cols))
+        return np.bincount(self.flat, weights=values, minlength=self.n_rows * self.n_cols).reshape(
+            self.n_rows, self.n_cols
+        )
+
+    def _sparse(self, values: np.ndarray) -> sp.csr_array:
+        if self._csr is None:
+            order = np.argsort(self.flat, kind="stable")
+            flat = self.flat[order]
+            first = np.ones(flat.size, dtype=bool)
+            first[1:] = flat[1:] != flat[:-1]
+            starts = np.flatnonzero(first)
+            unique = flat[starts]
+            index_dtype = np.int32 if max(self.n_cols, unique.size) < 2**31 - 1 else np.int64
+            indices = (unique % self.n_cols).astype(index_dtype)
+            indptr = np.zeros(self.n_rows + 1, dtype=index_dtype)
+            np.cumsum(np.bincount(unique // self.n_cols, minlength=self.n_rows), out=indptr[1:])
+            indices.setflags(write=False)
+            indptr.setflags(write=False)
+            self._csr = (order, None if starts.size == flat.size else starts, indices, indptr)
+        order, starts, indices, indptr = self._csr
+        data = values[order]
+        if starts is not None and data.size:
+            data = np.add.reduceat(data, starts)
+        M = sp.csr_array((data, indices, indptr), shape=(self.n_rows, self.n_cols), copy=False)
+        M.has_canonical_format = True
+        return M
+
+
+def scatter(n_rows: int, n_cols: int, rows, cols, values) -> np.ndarray | sp.csr_array:
+    """(n_rows, n_cols) matrix from coordinate triplets; entries with ``col < 0`` are dropped.
+
+    Duplicate coordinates add up. ``rows``, ``cols`` and ``values`` broadcast to
+    one shape. The result is a dense ``numpy`` array when ``n_cols <
+    SPARSE_MIN_COLUMNS`` and a canonical ``scipy.sparse.csr_array`` otherwise.
+    For rows rebuilt at every step with the same coordinates, keep a
+    :class:`Scatter` instead.
     """
     rows, cols, values = np.broadcast_arrays(np.asarray(rows), np.asarray(cols), np.asarray(values, dtype=float))
-    rows, cols, values = rows.ravel(), cols.ravel(), values.ravel()
-    keep = cols >= 0
-    flat = rows[keep] * n_cols + cols[keep]
-    return np.bincount(flat, weights=values[keep], minlength=n_rows * n_cols).reshape(n_rows, n_cols)
+    return Scatter(n_rows, n_cols, rows, cols)(values.ravel())
+
+
+def stack_rows(blocks: Sequence, n: int) -> np.ndarray | sp.csr_array:
+    """Stack row blocks of width ``n``: ``np.vstack`` when all are dense, else a CSR ``scipy.sparse.vstack``."""
+    if len(blocks) == 1:
+        return blocks[0]
+    if not blocks:
+        return np.zeros((0, n))
+    if any(sp.issparse(M) for M in blocks):
+        return sp.vstack([M if sp.issparse(M) else sp.csr_array(M) for M in blocks], format="csr")
+    return np.vstack(blocks)
+
+
+def all_finite(arr) -> bool:
+    """True if every entry (every stored entry of a sparse matrix) is finite.
+
+    One reduction: a non-finite entry makes the sum non-finite. A sum that
+    overflows although every entry is finite gives a false ``False``; callers
+    then take the checking path, which is slower but still correct.
+    """
+    values = arr if type(arr) is np.ndarray else arr.data if sp.issparse(arr) else np.asarray(arr)
+    return math.isfinite(values.sum())
+
+
+def rows_task(name: str, n: int, *, A=None, b=None, C=None, d=None, fixed: bool = False) -> Task:
+    """The task a :meth:`FleetTask.rows` built, without re-checking the shapes its code guarantees.
+
+    The values are still checked: if any entry of ``b``, ``d`` (and of ``A``,
+    ``C`` unless ``fixed``, i.e. constant matrices built from validated data)
+    is NaN or infinite, the rows go through the validating :class:`Task`
+    constructor, which raises the usual ``TaskError`` naming the task.
+    """
+    for arr in (b, d) if fixed else (A, b, C, d):
+        if arr is not None and not all_finite(arr):
+            return Task(A=A, b=b, C=C, d=d, name=name, n=n)
+    return Task._rows(name, n, A, b, C, d)
+
+
+_LAYOUT_CACHES: WeakKeyDictionary = WeakKeyDictionary()
+
+
+def layout_cache(layout: Layout) -> dict:
+    """A cache of row structures shared by everything that writes rows for ``layout``.
+
+    For helpers without a task object (e.g. :func:`~hompc.tasks.goal.position_equality`
+    called by another task); keys must hold everything the value depends on
+    besides the layout. Entries die with the layout.
+    """
+    cache = _LAYOUT_CACHES.get(layout)
+    if cache is None or len(cache) > _CACHE_LIMIT:
+        cache = _LAYOUT_CACHES[layout] = {}
+    return cache
+
+
+def cached(cache: dict, key, build: Callable[[], object]):
+    """``cache[key]``, computed by ``build()`` on a miss."""
+    try:
+        return cache[key]
+    except KeyError:
+        value = cache[key] = build()
+        return value
 
 
 def selected_groups(point, selected: np.ndarray):
@@ -185,6 +416,21 @@ def selected_groups(point, selected: np.ndarray):
         slots = group_slots(gp.robots, selected, point.layout.n_robots)
         if slots.size:
             yield gp, slots, gp.robots[slots]
+
+
+def group_selection(layout: Layout, selected: np.ndarray) -> list[tuple[int, np.ndarray, np.ndarray | None]]:
+    """``(group index, robots, slots)`` for every robot-type group with selected robots.
+
+    ``robots`` are the selected fleet indices of the group, ``slots`` their
+    positions within the group's arrays, or ``None`` when the whole group is
+    selected (then the group's arrays are used as they are, without indexing).
+    """
+    out = []
+    for g, group in enumerate(layout.groups):
+        slots = group_slots(group.robots, selected, layout.n_robots)
+        if slots.size:
+            out.append((g, group.robots[slots], None if slots.size == group.robots.size else slots))
+    return out
 
 
 def group_slots(group_robots: np.ndarray, selected: np.ndarray, n_robots: int) -> np.ndarray:

@@ -7,7 +7,7 @@ import numpy as np
 from hompc.errors import TaskError
 from hompc.linearisation import LinearisationPoint
 from hompc.task import Task
-from hompc.tasks.base import FleetTask, scatter, selected_groups
+from hompc.tasks.base import FleetTask, Scatter, cached, group_selection, rows_task
 
 __all__ = ["CentroidVelocity"]
 
@@ -44,34 +44,47 @@ class CentroidVelocity(FleetTask):
 
     def rows(self, point: LinearisationPoint) -> Task:
         lay = point.layout
+        pattern, groups, m, index = cached(self.cache(lay), "rows", lambda: self._structure(lay))
+        values = []
+        for g, group_index in groups:
+            gp = point.groups[g]
+            values += [(gp.velocity_ds[group_index] / m).ravel(), (gp.velocity_du[group_index] / m).ravel()]
+        A = pattern(np.concatenate(values))
+        mean_v = point.velocities[index].mean(axis=0)  # (q, 2)
+        return rows_task(self.name, lay.n, A=A, b=(self.velocity[None] - mean_v).ravel())
+
+    def _structure(self, lay):
+        """Scatter pattern of the rows; per type the index of the selected (robot, step) Jacobians.
+
+        Per type the values are ``[dv/ds (g, q, 2, ns) / m, dv/du (g, q, 2, nu) / m]``.
+        """
         selected = self.select_robots(lay.fleet)
         steps = self.select_steps(lay.horizon)
         m, q = selected.size, steps.size
-        rows_all, cols_all, vals_all = [], [], []
+        rows_all, cols_all, groups = [], [], []
         # rows: (step index, axis) -> 2 * s + c
         row_of = (2 * np.arange(q))[:, None] + np.arange(2)[None]  # (q, 2)
-        for gp, slots, robots in selected_groups(point, selected):
+        for g, robots, slots in group_selection(lay, selected):
+            model = lay.groups[g].model
+            ns, nu = model.n_states, model.n_inputs
             scols = lay.state_columns(robots)  # (g, nc, ns): s~_{1..nc}
             ucols = lay.input_columns(robots)  # (g, nc, nu)
-            ns = scols.shape[2]
             prev = np.concatenate([np.full((robots.size, 1, ns), -1), scols[:, :-1]], axis=1)  # s~_k, k = 0..nc-1
-            Vs = gp.velocity_ds[slots][:, steps] / m  # (g, q, 2, ns)
-            Vu = gp.velocity_du[slots][:, steps] / m  # (g, q, 2, nu)
+            shape_s, shape_u = (robots.size, q, 2, ns), (robots.size, q, 2, nu)
             rows_all += [
-                np.broadcast_to(row_of[None, :, :, None], Vs.shape),
-                np.broadcast_to(row_of[None, :, :, None], Vu.shape),
+                np.broadcast_to(row_of[None, :, :, None], shape_s),
+                np.broadcast_to(row_of[None, :, :, None], shape_u),
             ]
             cols_all += [
-                np.broadcast_to(prev[:, steps][:, :, None, :], Vs.shape),
-                np.broadcast_to(ucols[:, steps][:, :, None, :], Vu.shape),
+                np.broadcast_to(prev[:, steps][:, :, None, :], shape_s),
+                np.broadcast_to(ucols[:, steps][:, :, None, :], shape_u),
             ]
-            vals_all += [Vs, Vu]
-        A = scatter(
+            slot_idx = np.arange(robots.size) if slots is None else slots
+            groups.append((g, (slot_idx[:, None], steps[None, :])))
+        pattern = Scatter(
             2 * q,
             lay.n,
             np.concatenate([r.ravel() for r in rows_all]),
             np.concatenate([c.ravel() for c in cols_all]),
-            np.concatenate([v.ravel() for v in vals_all]),
         )
-        mean_v = point.velocities[selected][:, steps].mean(axis=0)  # (q, 2)
-        return Task(A=A, b=(self.velocity[None] - mean_v).ravel(), name=self.name)
+        return pattern, groups, m, (selected[:, None], steps[None, :])

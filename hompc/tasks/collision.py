@@ -30,7 +30,7 @@ import numpy as np
 from hompc.errors import TaskError
 from hompc.linearisation import LinearisationPoint
 from hompc.task import Task
-from hompc.tasks.base import FleetTask, all_pairs, resolve_pairs, scatter
+from hompc.tasks.base import FleetTask, Scatter, all_pairs, cached, resolve_pairs, rows_task
 
 __all__ = ["ObstacleAvoidance", "CollisionAvoidance", "LINEARISATIONS"]
 
@@ -102,20 +102,30 @@ class ObstacleAvoidance(FleetTask):
 
     def rows(self, point: LinearisationPoint) -> Task:
         lay = point.layout
+        steps = self.select_steps(lay.horizon)
+        if callable(self.centres):
+            centres = self.centres_at(point.time + steps * point.dt)[None]  # (1, q, n_o, 2)
+        else:
+            centres = self.centres[None, None]  # (1, 1, n_o, 2): the same at every step
+        n_o = centres.shape[2]
+        if n_o == 0:
+            return Task._rows(self.name, lay.n)
+        radius = np.broadcast_to(self.radius, (n_o,))
+        pattern, index = cached(self.cache(lay), ("rows", n_o), lambda: self._structure(lay, n_o))
+        delta = point.positions[index][:, :, None, :] - centres  # (m, q, n_o, 2)
+        C = pattern(-self.alpha * delta)
+        d = (np.sum(delta**2, axis=-1) - radius**2).ravel()
+        return rows_task(self.name, lay.n, C=C, d=d)
+
+    def _structure(self, lay, n_o: int):
+        """Scatter pattern of the rows (robot, step, obstacle) and the index of the selected positions."""
         robots = self.select_robots(lay.fleet)
         steps = self.select_steps(lay.horizon)
-        centres = self.centres_at(point.time + steps * point.dt)  # (q, n_o, 2)
-        n_o = centres.shape[1]
-        if n_o == 0:
-            return Task(C=np.zeros((0, lay.n)), d=np.zeros(0), name=self.name)
-        radius = np.broadcast_to(self.radius, (n_o,))
-        delta = point.positions[robots][:, steps, None, :] - centres[None]  # (m, q, n_o, 2)
-        cols = np.broadcast_to(lay.position_columns[robots][:, steps, None, :], delta.shape)
-        n_rows = delta.shape[0] * delta.shape[1] * n_o
-        rows = np.broadcast_to(np.arange(n_rows).reshape(delta.shape[:3])[..., None], delta.shape)
-        C = scatter(n_rows, lay.n, rows, cols, -self.alpha * delta)
-        d = (np.sum(delta**2, axis=-1) - radius**2).ravel()
-        return Task(C=C, d=d, name=self.name)
+        shape = (robots.size, steps.size, n_o, 2)
+        cols = np.broadcast_to(lay.position_columns[robots][:, steps, None, :], shape)
+        n_rows = shape[0] * shape[1] * n_o
+        rows = np.broadcast_to(np.arange(n_rows).reshape(shape[:3])[..., None], shape)
+        return Scatter(n_rows, lay.n, rows, cols), (robots[:, None], steps[None, :])
 
 
 class CollisionAvoidance(FleetTask):
@@ -156,6 +166,16 @@ class CollisionAvoidance(FleetTask):
         self.alpha = _alpha(linearisation, self.name)
         self.linearisation = linearisation
 
+    @property
+    def pairs(self):
+        """Explicit robot pairs as given, or ``None`` (all pairs); assigning it drops the caches."""
+        return self._pairs
+
+    @pairs.setter
+    def pairs(self, value) -> None:
+        self._pairs = value
+        self.clear_cache()
+
     def select_pairs(self, fleet) -> np.ndarray:
         """The constrained pairs, (P, 2)."""
         if self.pairs is None:
@@ -170,22 +190,32 @@ class CollisionAvoidance(FleetTask):
 
     def rows(self, point: LinearisationPoint) -> Task:
         lay = point.layout
+        plan = cached(self.cache(lay), "rows", lambda: self._structure(lay))
+        if plan is None:
+            return Task._rows(self.name, lay.n)
+        pattern, index_i, index_j = plan
+        delta = point.positions[index_i] - point.positions[index_j]  # (P, q, 2)
+        C = pattern(np.concatenate([(-self.alpha * delta).ravel(), (self.alpha * delta).ravel()]))
+        d = (np.sum(delta**2, axis=-1) - self.distance**2).ravel()
+        return rows_task(self.name, lay.n, C=C, d=d)
+
+    def _structure(self, lay):
+        """Scatter pattern of the rows (pair, step) and the indices of the two robots' positions."""
         pairs = self.select_pairs(lay.fleet)
         steps = self.select_steps(lay.horizon)
         if pairs.shape[0] == 0:
-            return Task(C=np.zeros((0, lay.n)), d=np.zeros(0), name=self.name)
+            return None
         i, j = pairs[:, 0], pairs[:, 1]
-        delta = point.positions[i][:, steps] - point.positions[j][:, steps]  # (P, q, 2)
-        n_rows = delta.shape[0] * delta.shape[1]
-        rows = np.broadcast_to(np.arange(n_rows).reshape(delta.shape[:2])[..., None], delta.shape)
+        n_rows = pairs.shape[0] * steps.size
+        rows = np.broadcast_to(
+            np.arange(n_rows).reshape(pairs.shape[0], steps.size)[..., None], (pairs.shape[0], steps.size, 2)
+        )
         cols_i = lay.position_columns[i][:, steps]
         cols_j = lay.position_columns[j][:, steps]
-        C = scatter(
+        pattern = Scatter(
             n_rows,
             lay.n,
             np.concatenate([rows.ravel(), rows.ravel()]),
             np.concatenate([cols_i.ravel(), cols_j.ravel()]),
-            np.concatenate([(-self.alpha * delta).ravel(), (self.alpha * delta).ravel()]),
         )
-        d = (np.sum(delta**2, axis=-1) - self.distance**2).ravel()
-        return Task(C=C, d=d, name=self.name)
+        return pattern, (i[:, None], steps[None, :]), (j[:, None], steps[None, :])

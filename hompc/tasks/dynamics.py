@@ -6,7 +6,7 @@ import numpy as np
 
 from hompc.linearisation import LinearisationPoint
 from hompc.task import Task
-from hompc.tasks.base import FleetTask, group_slots, scatter
+from hompc.tasks.base import FleetTask, Scatter, cached, group_selection, rows_task
 
 __all__ = ["Dynamics"]
 
@@ -34,41 +34,53 @@ class Dynamics(FleetTask):
 
     def rows(self, point: LinearisationPoint) -> Task:
         lay = point.layout
-        selected = self.select_robots(lay.fleet)
+        pattern, groups = cached(self.cache(lay), "rows", lambda: self._structure(lay))
+        if not groups:
+            return self.empty(lay)
+        values, targets = [], []
+        for g, slots, ones in groups:
+            gp = point.groups[g]
+            A, B = (gp.A, gp.B) if slots is None else (gp.A[slots], gp.B[slots])
+            defects = gp.defects if slots is None else gp.defects[slots]
+            values += [ones, -A.ravel(), -B.ravel()]
+            targets.append(defects.reshape(-1))
+        A = pattern(np.concatenate(values))
+        return rows_task(self.name, lay.n, A=A, b=np.concatenate(targets))
+
+    def _structure(self, lay):
+        """One scatter pattern for the rows of every selected robot, type by type, and the per-type slots.
+
+        Per type the values are ``[1 (m, nc, ns), -A (m, nc, ns, ns), -B (m, nc, ns, nu)]``.
+        """
         nc = lay.horizon
-        blocks_A, blocks_b = [], []
-        for group, gp in zip(lay.groups, point.groups):
-            slots = group_slots(gp.robots, selected, lay.n_robots)
-            if slots.size == 0:
-                continue
-            robots = gp.robots[slots]
-            m, ns = slots.size, group.model.n_states
+        rows_all, cols_all, groups = [], [], []
+        start = 0
+        for g, robots, slots in group_selection(lay, self.select_robots(lay.fleet)):
+            model = lay.groups[g].model
+            m, ns, nu = robots.size, model.n_states, model.n_inputs
             scols = lay.state_columns(robots)  # (m, nc, ns): s~_{k+1}
             ucols = lay.input_columns(robots)  # (m, nc, nu): u~_k
-            rows = np.arange(m * nc * ns).reshape(m, nc, ns)
+            rows = start + np.arange(m * nc * ns).reshape(m, nc, ns)
             # columns of s~_k for k = 0..nc-1; k = 0 is the measured state (no column: -1)
             prev = np.concatenate([np.full((m, 1, ns), -1), scols[:, :-1]], axis=1)
-            r_all = [
+            rows_all += [
                 rows,
-                np.broadcast_to(rows[..., None], gp.A[slots].shape),
-                np.broadcast_to(rows[..., None], gp.B[slots].shape),
+                np.broadcast_to(rows[..., None], (m, nc, ns, ns)),
+                np.broadcast_to(rows[..., None], (m, nc, ns, nu)),
             ]
-            c_all = [
+            cols_all += [
                 scols,
-                np.broadcast_to(prev[:, :, None, :], gp.A[slots].shape),
-                np.broadcast_to(ucols[:, :, None, :], gp.B[slots].shape),
+                np.broadcast_to(prev[:, :, None, :], (m, nc, ns, ns)),
+                np.broadcast_to(ucols[:, :, None, :], (m, nc, ns, nu)),
             ]
-            v_all = [np.ones(rows.shape), -gp.A[slots], -gp.B[slots]]
-            blocks_A.append(
-                scatter(
-                    m * nc * ns,
-                    lay.n,
-                    np.concatenate([r.ravel() for r in r_all]),
-                    np.concatenate([c.ravel() for c in c_all]),
-                    np.concatenate([v.ravel() for v in v_all]),
-                )
-            )
-            blocks_b.append(gp.defects[slots].reshape(-1))
-        if not blocks_A:
-            return self.empty(lay)
-        return Task(A=np.vstack(blocks_A), b=np.concatenate(blocks_b), name=self.name)
+            groups.append((g, slots, np.ones(m * nc * ns)))
+            start += m * nc * ns
+        if not groups:
+            return None, groups
+        pattern = Scatter(
+            start,
+            lay.n,
+            np.concatenate([r.ravel() for r in rows_all]),
+            np.concatenate([c.ravel() for c in cols_all]),
+        )
+        return pattern, groups

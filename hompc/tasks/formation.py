@@ -7,7 +7,7 @@ import numpy as np
 from hompc.errors import TaskError
 from hompc.linearisation import LinearisationPoint
 from hompc.task import Task
-from hompc.tasks.base import FleetTask, all_pairs, resolve_pairs, resolve_robots, scatter
+from hompc.tasks.base import FleetTask, Scatter, all_pairs, cached, resolve_pairs, resolve_robots, rows_task
 
 __all__ = ["Formation", "FORMATION_FORMS"]
 
@@ -67,6 +67,16 @@ class Formation(FleetTask):
         dist = np.linalg.norm(shape[edges[:, 0]] - shape[edges[:, 1]], axis=1)
         return cls([(robots[a], robots[b], d) for (a, b), d in zip(edges, dist)], **kwargs)
 
+    @property
+    def pairs(self) -> np.ndarray:
+        """(P, 2) robot pairs, one per distance; assigning them drops the caches."""
+        return self._pairs
+
+    @pairs.setter
+    def pairs(self, value) -> None:
+        self._pairs = value
+        self.clear_cache()
+
     def select_robots(self, fleet) -> np.ndarray:
         return resolve_robots(np.unique(self.pairs), fleet, self.name)
 
@@ -75,9 +85,8 @@ class Formation(FleetTask):
 
     def rows(self, point: LinearisationPoint) -> Task:
         lay = point.layout
-        steps = self.select_steps(lay.horizon)
-        i, j = self.pairs[:, 0], self.pairs[:, 1]
-        delta = point.positions[i][:, steps] - point.positions[j][:, steps]  # (P, q, 2)
+        pattern, index_i, index_j = cached(self.cache(lay), "rows", lambda: self._structure(lay))
+        delta = point.positions[index_i] - point.positions[index_j]  # (P, q, 2)
         norm = np.linalg.norm(delta, axis=-1)
         target = np.broadcast_to(self.distances[:, None], norm.shape)
         if self.form == "norm":
@@ -88,13 +97,20 @@ class Formation(FleetTask):
             coef, b = unit, target - norm
         else:
             coef, b = 2.0 * delta, target**2 - norm**2
-        n_rows = norm.size
-        rows = np.broadcast_to(np.arange(n_rows).reshape(norm.shape)[..., None], delta.shape)
-        A = scatter(
+        A = pattern(np.concatenate([coef.ravel(), -coef.ravel()]))
+        return rows_task(self.name, lay.n, A=A, b=b.ravel())
+
+    def _structure(self, lay):
+        """Scatter pattern of the rows (pair, step) and the indices of the two robots' positions."""
+        steps = self.select_steps(lay.horizon)
+        i, j = self.pairs[:, 0], self.pairs[:, 1]
+        shape = (i.size, steps.size, 2)
+        n_rows = i.size * steps.size
+        rows = np.broadcast_to(np.arange(n_rows).reshape(shape[:2])[..., None], shape)
+        pattern = Scatter(
             n_rows,
             lay.n,
             np.concatenate([rows.ravel(), rows.ravel()]),
             np.concatenate([lay.position_columns[i][:, steps].ravel(), lay.position_columns[j][:, steps].ravel()]),
-            np.concatenate([coef.ravel(), -coef.ravel()]),
         )
-        return Task(A=A, b=b.ravel(), name=self.name)
+        return pattern, (i[:, None], steps[None, :]), (j[:, None], steps[None, :])

@@ -7,23 +7,53 @@ import numpy as np
 from hompc.errors import TaskError
 from hompc.linearisation import LinearisationPoint
 from hompc.task import Task
-from hompc.tasks.base import FleetTask, scatter
+from hompc.tasks.base import FleetTask, cached, layout_cache, rows_task, scatter, use_sparse
 
 __all__ = ["Goal", "StateGoal", "position_equality"]
 
 
 def position_equality(
-    point: LinearisationPoint, robots: np.ndarray, steps: np.ndarray, targets: np.ndarray, name: str
+    point: LinearisationPoint,
+    robots: np.ndarray,
+    steps: np.ndarray,
+    targets: np.ndarray,
+    name: str,
+    *,
+    cache: dict | None = None,
 ) -> Task:
     """Rows ``r~_{i,k} = target_i - r_bar_{i,k}`` for robots (m,), steps (q,), targets (m, 2).
 
     Shapes: ``A`` in R^{(2 m q) x n}, ``b`` in R^{2 m q}; rows ordered robot, step, axis.
+    ``A`` is constant for a given layout and selection: it is kept in ``cache``
+    (a task's :meth:`~hompc.tasks.base.FleetTask.cache`; default the layout's
+    shared :func:`~hompc.tasks.base.layout_cache`), keyed by the selection.
     """
     lay = point.layout
+    if cache is None:
+        cache = layout_cache(lay)
+    robots, steps = np.asarray(robots), np.asarray(steps)
+    key = (
+        "position equality",
+        robots.dtype.char,
+        robots.tobytes(),
+        steps.dtype.char,
+        steps.tobytes(),
+        use_sparse(lay.n),
+    )
+    A, index = cached(cache, key, lambda: _position_structure(lay, robots, steps))
+    return _position_rows(point, A, index, targets, name)
+
+
+def _position_structure(lay, robots: np.ndarray, steps: np.ndarray):
+    """Constant ``A`` of :func:`position_equality` and the index of the selected positions."""
     cols = lay.position_columns[robots][:, steps]  # (m, q, 2)
     A = scatter(cols.size, lay.n, np.arange(cols.size), cols.ravel(), 1.0)
-    b = (targets[:, None, :] - point.positions[robots][:, steps]).ravel()
-    return Task(A=A, b=b, name=name)
+    return A, (robots[:, None], steps[None, :])
+
+
+def _position_rows(point, A, index, targets: np.ndarray, name: str) -> Task:
+    b = (targets[:, None, :] - point.positions[index]).ravel()
+    return rows_task(name, point.layout.n, A=A, b=b, fixed=True)
 
 
 class Goal(FleetTask):
@@ -74,9 +104,16 @@ class Goal(FleetTask):
         self.goals_for(robots)
 
     def rows(self, point: LinearisationPoint) -> Task:
-        robots = self.select_robots(point.layout.fleet)
-        steps = self.select_steps(point.layout.horizon)
-        return position_equality(point, robots, steps, self.goals_for(robots), self.name)
+        lay = point.layout
+        robots = self.select_robots(lay.fleet)
+        # one goal for all: (1, 2) broadcasts against the (m, q, 2) positions like goals_for's (m, 2)
+        targets = self._goal[None] if self._goal.ndim == 1 else self.goals_for(robots)
+        cache = self.cache(lay)
+        sparse = use_sparse(lay.n)
+        entry = cache.get(sparse)
+        if entry is None:
+            entry = cache[sparse] = _position_structure(lay, robots, self.select_steps(lay.horizon))
+        return _position_rows(point, entry[0], entry[1], targets, self.name)
 
 
 class StateGoal(FleetTask):
@@ -118,8 +155,22 @@ class StateGoal(FleetTask):
         lay = point.layout
         robots = self.select_robots(lay.fleet)
         steps = self.select_steps(lay.horizon)
+        key = ("rows", self.component, use_sparse(lay.n))
+        A, gathers = cached(self.cache(lay), key, lambda: self._structure(lay, robots, steps))
+        nominal = np.empty((robots.size, steps.size))
+        for g, at, index in gathers:
+            nominal[at] = point.groups[g].states[index]
+        return rows_task(self.name, lay.n, A=A, b=(self.value - nominal).ravel(), fixed=True)
+
+    def _structure(self, lay, robots: np.ndarray, steps: np.ndarray):
+        """Constant ``A`` and, per robot type, where the nominal values come from."""
         comps = np.array([lay.fleet[i].state_index(self.component) for i in robots])
         cols = lay.state_start[robots][:, None] + (steps[None] - 1) * lay.n_states[robots][:, None] + comps[:, None]
-        nominal = np.stack([point.states(i)[steps, c] for i, c in zip(robots, comps)])
         A = scatter(cols.size, lay.n, np.arange(cols.size), cols.ravel(), 1.0)
-        return Task(A=A, b=(self.value - nominal).ravel(), name=self.name)
+        gathers = []  # (group, rows of the selection, index into the group's states (g, q))
+        groups = lay.group_of[robots]
+        for g in np.unique(groups):
+            at = np.flatnonzero(groups == g)
+            slots = lay.slot_of[robots[at]]
+            gathers.append((int(g), at, (slots[:, None], steps[None, :], comps[at][:, None])))
+        return A, gathers

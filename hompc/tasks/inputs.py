@@ -6,7 +6,7 @@ import numpy as np
 
 from hompc.linearisation import LinearisationPoint
 from hompc.task import Task
-from hompc.tasks.base import FleetTask, scatter, selected_groups
+from hompc.tasks.base import FleetTask, cached, group_selection, rows_task, scatter, use_sparse
 
 __all__ = ["InputMinimisation"]
 
@@ -28,14 +28,29 @@ class InputMinimisation(FleetTask):
 
     def rows(self, point: LinearisationPoint) -> Task:
         lay = point.layout
-        selected = self.select_robots(lay.fleet)
-        steps = self.select_steps(lay.horizon)
-        cols, targets = [], []
-        for gp, slots, robots in selected_groups(point, selected):
-            cols.append(lay.input_columns(robots)[:, steps].ravel())
-            targets.append(-gp.inputs[slots][:, steps].ravel())
-        if not cols:
+        A, groups = cached(self.cache(lay), ("rows", use_sparse(lay.n)), lambda: self._structure(lay))
+        if A is None:
             return self.empty(lay)
+        targets = []
+        for g, index in groups:
+            u = point.groups[g].inputs
+            targets.append(-(u if index is None else u[index]).ravel())
+        return rows_task(self.name, lay.n, A=A, b=np.concatenate(targets), fixed=True)
+
+    def _structure(self, lay):
+        """Constant ``A`` and, per robot type, the index of the selected inputs (``None``: all)."""
+        steps = self.select_steps(lay.horizon)
+        all_steps = steps.size == lay.horizon
+        cols, groups = [], []
+        for g, robots, slots in group_selection(lay, self.select_robots(lay.fleet)):
+            cols.append(lay.input_columns(robots)[:, steps].ravel())
+            if slots is None and all_steps:
+                index = None
+            else:
+                slot_idx = np.arange(robots.size) if slots is None else slots
+                index = (slot_idx[:, None], steps[None, :])
+            groups.append((g, index))
+        if not cols:
+            return None, groups
         c = np.concatenate(cols)
-        A = scatter(c.size, lay.n, np.arange(c.size), c, 1.0)
-        return Task(A=A, b=np.concatenate(targets), name=self.name)
+        return scatter(c.size, lay.n, np.arange(c.size), c, 1.0), groups

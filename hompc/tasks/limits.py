@@ -6,7 +6,16 @@ import numpy as np
 
 from hompc.linearisation import LinearisationPoint
 from hompc.task import Task
-from hompc.tasks.base import FleetTask, scatter, selected_groups
+from hompc.tasks.base import (
+    FleetTask,
+    all_finite,
+    cached,
+    group_selection,
+    scatter,
+    selected_groups,
+    stack_rows,
+    use_sparse,
+)
 
 __all__ = ["InputLimits", "InputRateLimits"]
 
@@ -40,6 +49,53 @@ class InputLimits(FleetTask):
 
     def rows(self, point: LinearisationPoint) -> Task:
         lay = point.layout
+        plan = cached(self.cache(lay), ("rows", use_sparse(lay.n)), lambda: self._structure(lay))
+        if plan is None:
+            return self.empty(lay)
+        C, keep, groups = plan
+        parts = []
+        for g, index, u_max, u_min in groups:
+            u = point.groups[g].inputs
+            u_bar = (u if index is None else u[index]).ravel()
+            parts += [u_max - u_bar, u_bar - u_min]
+        bound = np.concatenate(parts)
+        d = bound if keep is None else bound[keep]
+        if not all_finite(d):  # a non-finite nominal input: drop its rows as the general path does
+            return self._rows_general(point)
+        return Task._rows(self.name, lay.n, C=C, d=d)
+
+    def _structure(self, lay):
+        """Rows with finite limits: constant ``C``, which bounds to keep, per type the input index and limits.
+
+        The bound vector is ``[u_max - u_bar, u_bar - u_min]`` per type, flattened (robot, step, component).
+        """
+        steps = self.select_steps(lay.horizon)
+        all_steps = steps.size == lay.horizon
+        groups, cols, coef, finite = [], [], [], []
+        for g, robots, slots in group_selection(lay, self.select_robots(lay.fleet)):
+            c = lay.input_columns(robots)[:, steps].ravel()  # (m q nu,)
+            shape = (robots.size, steps.size, lay.groups[g].model.n_inputs)
+            u_max = np.broadcast_to(np.stack([lay.fleet[i].input_max for i in robots])[:, None, :], shape).ravel()
+            u_min = np.broadcast_to(np.stack([lay.fleet[i].input_min for i in robots])[:, None, :], shape).ravel()
+            if slots is None and all_steps:
+                index = None
+            else:
+                slot_idx = np.arange(robots.size) if slots is None else slots
+                index = (slot_idx[:, None], steps[None, :])
+            groups.append((g, index, u_max, u_min))
+            cols += [c, c]
+            coef += [np.ones(c.size), -np.ones(c.size)]
+            finite += [np.isfinite(u_max), np.isfinite(u_min)]
+        if not groups:
+            return None
+        keep = np.concatenate(finite)
+        r = int(np.count_nonzero(keep))
+        C = scatter(r, lay.n, np.arange(r), np.concatenate(cols)[keep], np.concatenate(coef)[keep])
+        return C, (None if keep.all() else keep), groups
+
+    def _rows_general(self, point: LinearisationPoint) -> Task:
+        """The rows without cached structure: a bound that is not finite gives no row."""
+        lay = point.layout
         selected = self.select_robots(lay.fleet)
         steps = self.select_steps(lay.horizon)
         Cs, ds = [], []
@@ -57,7 +113,7 @@ class InputLimits(FleetTask):
             ds.append(d)
         if not Cs:
             return self.empty(lay)
-        return Task(C=np.vstack(Cs), d=np.concatenate(ds), name=self.name)
+        return Task(C=stack_rows(Cs, lay.n), d=np.concatenate(ds), name=self.name)
 
 
 class InputRateLimits(FleetTask):
@@ -87,6 +143,73 @@ class InputRateLimits(FleetTask):
         self.tie_first = bool(tie_first)
 
     def rows(self, point: LinearisationPoint) -> Task:
+        lay = point.layout
+        last = point.last_inputs
+        steps = self.select_steps(lay.horizon)
+        # which robots have no last input matters only for the tied first step
+        missing = tuple(i for i, u in enumerate(last) if u is None) if self.tie_first and steps[0] == 0 else ()
+        key = ("rows", self.tie_first, missing, use_sparse(lay.n))
+        plan = cached(self.cache(lay), key, lambda: self._structure(lay, missing))
+        if plan is None:
+            return self.empty(lay)
+        C, keep, groups = plan
+        tied = self.tie_first and steps[0] == 0
+        parts = []
+        for g, slots, robots, sel, du_max, du_min in groups:
+            gp = point.groups[g]
+            u_bar = gp.inputs if slots is None else gp.inputs[slots]
+            # previous input for every step: k = 0 uses the last applied input (its rows exist only
+            # when the first step is tied; otherwise any finite stand-in, never selected, will do)
+            u_first = _last_inputs(last, robots, u_bar.shape[2]) if tied else u_bar[:, 0]
+            prev_u = np.concatenate([u_first[:, None, :], u_bar[:, :-1]], axis=1)
+            du_bar = (u_bar - prev_u).reshape(-1)[sel]
+            parts += [du_max - du_bar, du_bar - du_min]
+        bound = np.concatenate(parts)
+        d = bound if keep is None else bound[keep]
+        if not all_finite(d):  # e.g. a NaN last input: drop its rows as the general path does
+            return self._rows_general(point)
+        return Task._rows(self.name, lay.n, C=C, d=d)
+
+    def _structure(self, lay, missing: tuple[int, ...]):
+        """Rows with finite limits: constant ``C``, which bounds to keep, and per type the active entries.
+
+        Per type the bound vector is ``[du_max - du_bar, du_bar - du_min]`` over
+        the active (robot, step, component) entries, in that order.
+        """
+        steps = self.select_steps(lay.horizon)
+        nc = lay.horizon
+        mask = np.zeros(nc, dtype=bool)
+        mask[steps] = True
+        have_last = np.ones(lay.n_robots, dtype=bool)
+        have_last[list(missing)] = False
+        groups, cols, coef, finite = [], [], [], []
+        for g, robots, slots in group_selection(lay, self.select_robots(lay.fleet)):
+            m, nu = robots.size, lay.groups[g].model.n_inputs
+            ucols = lay.input_columns(robots)  # (m, nc, nu)
+            prev_cols = np.concatenate([np.full((m, 1, nu), -1), ucols[:, :-1]], axis=1)
+            active = np.ones((m, nc), dtype=bool)
+            active[:, 0] = self.tie_first & have_last[robots]
+            active &= mask[None]
+            sel = np.flatnonzero(np.broadcast_to(active[:, :, None], ucols.shape))
+            du_max = np.broadcast_to(np.stack([lay.fleet[i].rate_max for i in robots])[:, None, :], ucols.shape)
+            du_min = np.broadcast_to(np.stack([lay.fleet[i].rate_min for i in robots])[:, None, :], ucols.shape)
+            du_max, du_min = du_max.reshape(-1)[sel], du_min.reshape(-1)[sel]
+            groups.append((g, slots, robots, sel, du_max, du_min))
+            pair_cols = np.stack([ucols.reshape(-1)[sel], prev_cols.reshape(-1)[sel]], axis=1)
+            ones = np.broadcast_to(np.array([1.0, -1.0]), pair_cols.shape)
+            cols += [pair_cols, pair_cols]
+            coef += [ones, -ones]
+            finite += [np.isfinite(du_max), np.isfinite(du_min)]
+        if not groups:
+            return None
+        keep = np.concatenate(finite)
+        r = int(np.count_nonzero(keep))
+        rows = np.broadcast_to(np.arange(r)[:, None], (r, 2))
+        C = scatter(r, lay.n, rows, np.concatenate(cols)[keep], np.concatenate(coef)[keep])
+        return C, (None if keep.all() else keep), groups
+
+    def _rows_general(self, point: LinearisationPoint) -> Task:
+        """The rows without cached structure: a bound that is not finite gives no row."""
         lay = point.layout
         selected = self.select_robots(lay.fleet)
         steps = self.select_steps(lay.horizon)
@@ -125,4 +248,12 @@ class InputRateLimits(FleetTask):
             ds.append(d)
         if not Cs:
             return self.empty(lay)
-        return Task(C=np.vstack(Cs), d=np.concatenate(ds), name=self.name)
+        return Task(C=stack_rows(Cs, lay.n), d=np.concatenate(ds), name=self.name)
+
+
+def _last_inputs(last: list, robots: np.ndarray, nu: int) -> np.ndarray:
+    """Last applied inputs of the given robots, (m, nu); NaN rows for robots without one."""
+    rows = [last[i] for i in robots]
+    if any(u is None for u in rows):
+        rows = [u if u is not None else np.full(nu, np.nan) for u in rows]
+    return np.stack(rows)

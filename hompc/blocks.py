@@ -1,0 +1,249 @@
+"""Independent blocks of a hierarchy, found from the sparsity of its rows.
+
+Two variables are *coupled* when some row of some level (equality or
+inequality) involves both. The connected components of that relation split
+``x`` into blocks that no task links, e.g. one block per robot (or per axis of
+an omnidirectional robot) when no task couples robots, as in coverage with
+given centroids. Each row of every level touches one block only, so every
+level's rows, after permuting rows and columns, are block diagonal, and so
+are all the null spaces of eqs. (5)-(7) and the held rows of eq. (13).
+
+Solving the hierarchy block by block is therefore the same computation as
+solving it whole, only smaller: the level costs add up over blocks, the
+null-space basis of a block-diagonal matrix is the block-diagonal of the
+blocks' bases (the same singular values, hence the same ranks), and the
+regulariser ``sigma ||x_p||^2`` is invariant to the orthonormal basis chosen.
+Blocks with the same shape (columns and rows per level) are stacked into
+arrays of shape ``(B, rows, columns)`` so that one batched numpy call serves
+them all (:func:`hompc.hqp.solve_hierarchical`).
+
+Rows that touch no variable (all zeros) are assigned to the first block.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from hompc.task import Task
+
+__all__ = ["BlockGroup", "Blocks", "find_blocks"]
+
+
+@dataclass
+class BlockGroup:
+    """Blocks of equal shape, stacked.
+
+    Attributes:
+        cols: (B, nb) global columns of each block, increasing.
+        levels: per level ``(A, b, C, d)`` with shapes (B, m, nb), (B, m),
+            (B, k, nb), (B, k).
+        eq_rows, ineq_rows: per level, (B, m) and (B, k) row indices of the
+            block's rows in the level's stacked task.
+    """
+
+    cols: np.ndarray
+    levels: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
+    eq_rows: list[np.ndarray]
+    ineq_rows: list[np.ndarray]
+
+    @property
+    def size(self) -> int:
+        return self.cols.shape[0]
+
+
+@dataclass
+class Blocks:
+    """The split of a hierarchy: ``n_blocks`` components in ``groups`` of equal shape."""
+
+    n: int
+    n_blocks: int
+    groups: list[BlockGroup]
+
+
+def _rank_within(labels: np.ndarray, n_labels: int) -> np.ndarray:
+    """Position of each entry among the entries with the same label, in order."""
+    order = np.argsort(labels, kind="stable")
+    counts = np.bincount(labels, minlength=n_labels)
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    out = np.empty(labels.size, dtype=np.int64)
+    out[order] = np.arange(labels.size) - first[labels[order]]
+    return out
+
+
+_CACHE: dict = {}
+_CACHE_SIZE = 8
+_SINGLE = "one block"
+
+
+def find_blocks(tasks: list[Task], *, min_columns: int = 0) -> Blocks | None:
+    """Split the stacked levels ``tasks`` into independent blocks.
+
+    Returns ``None`` when every matrix is dense and there is only one block,
+    or ``n < min_columns`` (too small to be worth the search): the caller then
+    solves the problem whole.
+
+    For dense levels the split found last time for the same shapes is tried
+    first (an MPC asks the same question every step): it is kept when every
+    nonzero entry still lies inside its blocks, which makes it a valid split
+    of the new rows too; otherwise the search runs again. A "one block"
+    answer is remembered for the same shapes and numbers of nonzero entries.
+    Either way a remembered answer may be coarser than the new pattern
+    allows: still exact (solving coupled blocks together is always exact),
+    at worst slower.
+    """
+    n = tasks[0].n
+    any_sparse = any(sp.issparse(t.A) or sp.issparse(t.C) for t in tasks)
+    if not any_sparse and n < min_columns:
+        return None
+    key = single_key = None
+    if not any_sparse:
+        key = (n, tuple((t.n_eq, t.n_ineq) for t in tasks))
+        cached = _CACHE.get(key)
+        if cached is not None:
+            blocks = _gather_dense(tasks, *cached)
+            if blocks is not None:
+                return blocks
+        single_key = (key, tuple((np.count_nonzero(t.A), np.count_nonzero(t.C)) for t in tasks))
+        if single_key in _CACHE:
+            return None
+    mats = _entries(tasks)
+    K, structure = _structure(tasks, mats, n)
+    if K == 1 and not any_sparse:
+        _remember(single_key, _SINGLE)
+        return None
+    if any_sparse:
+        return _gather_sparse(tasks, mats, K, structure, n)
+    _remember(key, (K, structure))
+    return _gather_dense(tasks, K, structure)
+
+
+def _remember(key, value) -> None:
+    if len(_CACHE) >= _CACHE_SIZE:
+        _CACHE.pop(next(iter(_CACHE)))
+    _CACHE[key] = value
+
+
+def _entries(tasks):
+    """Nonzero entries of every matrix (A and C of each level): ``(rows, row, col, value)``."""
+    mats = []
+    for t in tasks:
+        for M in (t.A, t.C):
+            if sp.issparse(M):
+                coo = M.tocsr().tocoo()
+                mats.append((M.shape[0], coo.row.astype(np.int64), coo.col.astype(np.int64), coo.data))
+            else:
+                r, c = np.nonzero(M)
+                mats.append((M.shape[0], r, c, M[r, c]))
+    return mats
+
+
+def _structure(tasks, mats, n):
+    """Components of the row-column graph and, per group of equal shape, columns and rows.
+
+    Returns ``(K, groups)``, each group ``(cols (B, nb), [rows (B, m_q) per matrix q],
+    row_local, local_col)`` where matrix ``q`` is ``A`` (even) or ``C`` (odd) of level ``q // 2``.
+    """
+    offsets = np.cumsum([0] + [m[0] for m in mats])
+    n_rows = int(offsets[-1])
+    r = np.concatenate([m[1] + off for m, off in zip(mats, offsets[:-1])])
+    c = np.concatenate([m[2] for m in mats])
+    graph = sp.csr_array((np.ones(r.size), (r, n_rows + c)), shape=(n_rows + n, n_rows + n))
+    _, raw = connected_components(graph, directed=False)
+    col_raw = raw[n_rows:]
+    # consecutive labels in order of the first column of each component
+    _, first_idx, col_label = np.unique(col_raw, return_index=True, return_inverse=True)
+    order = np.argsort(first_idx)
+    relabel = np.empty_like(order)
+    relabel[order] = np.arange(order.size)
+    col_label = relabel[col_label.reshape(-1)]
+    K = order.size
+    if K == 1:
+        return 1, None
+    comp_of_raw = np.full(raw.max() + 1, 0, dtype=np.int64)
+    comp_of_raw[col_raw] = col_label  # rows without entries keep component 0
+    n_cols = np.bincount(col_label, minlength=K)
+    row_comp, counts = [], np.zeros((K, len(mats)), dtype=np.int64)
+    for q, (m, *_rest) in enumerate(mats):
+        rc = comp_of_raw[raw[offsets[q] : offsets[q] + m]]
+        row_comp.append(rc)
+        counts[:, q] = np.bincount(rc, minlength=K)
+    signature = np.concatenate([n_cols[:, None], counts], axis=1)
+    _, sig_first, sig_of = np.unique(signature, axis=0, return_index=True, return_inverse=True)
+    sig_of = sig_of.reshape(-1)
+    cols_sorted = np.argsort(col_label, kind="stable")
+    col_first = np.concatenate([[0], np.cumsum(n_cols)[:-1]])
+    row_local = [_rank_within(rc, K) for rc in row_comp]
+    groups = []
+    for g in np.argsort(sig_first):
+        members = np.flatnonzero(sig_of == g)
+        B, nb = members.size, int(n_cols[members[0]])
+        member_of = np.full(K, -1, dtype=np.int64)
+        member_of[members] = np.arange(B)
+        cols = cols_sorted[col_first[members][:, None] + np.arange(nb)[None]]
+        rows = []
+        for q, rc in enumerate(row_comp):
+            idx = np.zeros((B, int(counts[members[0], q])), dtype=np.int64)
+            mem_row = member_of[rc]
+            sel = np.flatnonzero(mem_row >= 0)
+            idx[mem_row[sel], row_local[q][sel]] = sel
+            rows.append(idx)
+        groups.append((cols, rows, member_of))
+    return K, groups
+
+
+def _gather_dense(tasks, K, structure) -> Blocks | None:
+    """Blocks copied out of dense levels; ``None`` if an entry lies outside the blocks."""
+    n = tasks[0].n
+    flat = [(M.reshape(-1), v) for t in tasks for M, v in ((t.A, t.b), (t.C, t.d))]
+    inside = np.zeros(len(flat), dtype=np.int64)
+    groups = []
+    for cols, rows, _ in structure:
+        levels = []
+        for p in range(len(tasks)):
+            pair = []
+            for q in (2 * p, 2 * p + 1):
+                M, v = flat[q]
+                idx = rows[q]
+                block = M[idx[:, :, None] * n + cols[:, None, :]]
+                inside[q] += np.count_nonzero(block)
+                pair += [block, v[idx]]
+            levels.append(tuple(pair))
+        groups.append(BlockGroup(cols, levels, rows[0::2], rows[1::2]))
+    for q, (M, _) in enumerate(flat):
+        if inside[q] != np.count_nonzero(M):
+            return None
+    return Blocks(n=n, n_blocks=K, groups=groups)
+
+
+def _gather_sparse(tasks, mats, K, structure, n) -> Blocks:
+    """Blocks scattered from the nonzero entries (large sparse levels)."""
+    local_col = np.empty(n, dtype=np.int64)
+    for cols, _, _ in structure:
+        local_col[cols] = np.arange(cols.shape[1])[None]
+    groups = []
+    for cols, rows, _ in structure:
+        B, nb = cols.shape
+        member_of_col = np.full(n, -1, dtype=np.int64)
+        member_of_col[cols] = np.arange(B)[:, None]
+        levels = []
+        for p, t in enumerate(tasks):
+            pair = []
+            for q, vec in ((2 * p, t.b), (2 * p + 1, t.d)):
+                m_rows, nz_row, nz_col, nz_val = mats[q]
+                idx = rows[q]
+                local_row = np.full(m_rows, -1, dtype=np.int64)
+                owner = np.full(m_rows, -1, dtype=np.int64)
+                local_row[idx] = np.arange(idx.shape[1])[None]
+                owner[idx] = np.arange(B)[:, None]
+                block = np.zeros((B, idx.shape[1], nb))
+                mem = owner[nz_row]
+                keep = (mem >= 0) & (member_of_col[nz_col] == mem)
+                block[mem[keep], local_row[nz_row[keep]], local_col[nz_col[keep]]] = nz_val[keep]
+                pair += [block, vec[idx]]
+            levels.append(tuple(pair))
+        groups.append(BlockGroup(cols, levels, rows[0::2], rows[1::2]))
+    return Blocks(n=n, n_blocks=K, groups=groups)

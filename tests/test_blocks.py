@@ -1,0 +1,138 @@
+"""Independent blocks (hompc.blocks): solving them apart is solving the whole hierarchy.
+
+Random hierarchies are glued block-diagonally (columns and rows shuffled) and
+solved with and without the split; each block's per-level residuals must equal
+those of the block solved alone, and the per-level results must equal the
+cvxpy backend on the whole problem without any shortcut.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from hompc import Task, solve_hierarchical
+from hompc.blocks import find_blocks
+from hompc.check import level_disagreement, sigma_limit, solution_scale
+from hompc.errors import SolverError, TaskError
+from hompc.random_tasks import KINDS, Spec, block_diagonal, build
+
+specs = st.builds(
+    Spec,
+    n=st.integers(1, 6),
+    kinds=st.lists(st.sampled_from(KINDS), min_size=1, max_size=8).map(tuple),
+    seed=st.integers(0, 2**31 - 1),
+)
+
+
+def _copies(spec: Spec, count: int, seed: int) -> list[list[Task]]:
+    """``count`` hierarchies with the shapes of ``spec`` and perturbed targets (one batched group)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(count):
+        tasks = []
+        for t in build(spec):
+            tasks.append(
+                Task(A=t.A, b=t.b + rng.normal(size=t.n_eq), C=t.C, d=t.d + rng.normal(size=t.n_ineq), name=t.name)
+            )
+        out.append(tasks)
+    return out
+
+
+def _block_residuals(sol, tasks, part, level):
+    A, b, C, d = tasks[level].A, tasks[level].b, tasks[level].C, tasks[level].d
+    eq = A[part["eq"][level]] @ sol.x - b[part["eq"][level]]
+    viol = np.maximum(C[part["ineq"][level]] @ sol.x - d[part["ineq"][level]], 0)
+    return float(np.linalg.norm(eq)), float(np.linalg.norm(viol))
+
+
+@given(specs, st.integers(1, 4), st.lists(specs, max_size=2), st.integers(0, 2**31 - 1))
+def test_split_equals_each_block_alone_and_the_whole(spec, copies, others, seed):
+    hierarchies = _copies(spec, copies, seed) + [build(s) for s in others]
+    tasks, parts = block_diagonal(hierarchies, seed)
+    split = solve_hierarchical(tasks, split=True)
+    assert split.blocks >= len(hierarchies)
+    split.check_priority()
+    scale = solution_scale(split)
+    # every block, level by level, as if solved alone
+    for h, part in zip(hierarchies, parts):
+        alone = solve_hierarchical(h, split=False)
+        for p, rep in enumerate(alone.levels):
+            eq, viol = _block_residuals(split, tasks, part, p)
+            assert abs(eq - rep.eq_residual) <= 1e-6 * scale
+            assert abs(viol - rep.ineq_violation) <= 1e-6 * scale
+    # the whole problem without split or shortcuts: the same computation, to round-off
+    whole = solve_hierarchical(tasks, backend="quadprog", fast_paths=False, split=False)
+    assert level_disagreement(split, whole) <= 1e-6
+    # and the paper-like backend on the whole problem. It is accurate to round-off unless it
+    # says otherwise (interior-point fallback, or the active-set answer flagged inaccurate).
+    # Hierarchies whose result depends on sigma (a level optimum far away, see
+    # hompc.check.sigma_limit) are compared only above: two solvers may part there.
+    # On the rare glued problem the cvxpy chain cannot solve at all (seen with ~20 variables
+    # and ~20 held rows under the "explore" profile) there is nothing to compare.
+    if sigma_limit(tasks) is None:
+        return
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            ref = solve_hierarchical(tasks, backend="cvxpy", fast_paths=False, split=False)
+        except SolverError:
+            return
+    flagged = any("CLARABEL" in r.solver for r in ref.levels) or any("inaccurate" in str(w.message) for w in caught)
+    gap = level_disagreement(split, ref)
+    assert gap <= (1e-4 if flagged else 1e-6), f"split and cvxpy differ by {gap:.3g}"
+
+
+def test_blocks_of_equal_shape_are_batched_and_ranks_may_differ():
+    """Three omni-like blocks of equal shape; one has a rank-deficient level, so the batch splits by rank."""
+    rng = np.random.default_rng(3)
+    hierarchies = []
+    for j in range(3):
+        A1 = rng.normal(size=(2, 4))
+        if j == 1:
+            A1[1] = 2 * A1[0]  # rank 1 instead of 2
+        C2 = np.vstack([np.eye(4), -np.eye(4)])
+        hierarchies.append(
+            [
+                Task(A=A1, b=rng.normal(size=2), name="eq"),
+                Task(C=C2, d=np.full(8, 0.3), name="box"),
+                Task(A=rng.normal(size=(3, 4)), b=rng.normal(size=3) * 5, name="goal"),
+            ]
+        )
+    tasks, parts = block_diagonal(hierarchies, seed=1)
+    blocks = find_blocks(tasks)
+    assert blocks.n_blocks == 3 and len(blocks.groups) == 1 and blocks.groups[0].size == 3
+    split = solve_hierarchical(tasks, split=True)
+    whole = solve_hierarchical(tasks, split=False)
+    assert split.levels[0].rank == whole.levels[0].rank == 5
+    assert [r.nullspace_dim for r in split.levels] == [r.nullspace_dim for r in whole.levels]
+    np.testing.assert_allclose(split.x, whole.x, atol=1e-9)
+    for a, b in zip(split.levels, whole.levels):
+        np.testing.assert_allclose(a.x_global, b.x_global, atol=1e-9)
+        assert a.held_rows == b.held_rows and a.dropped_rows == b.dropped_rows
+    ref = solve_hierarchical(tasks, backend="cvxpy", fast_paths=False, split=False)
+    assert level_disagreement(split, ref) <= 1e-6
+
+
+def test_one_block_is_not_split_and_free_columns_stay_zero():
+    A = np.array([[1.0, 1.0, 0.0]])
+    assert find_blocks([Task(A=A, b=np.ones(1))]) is not None  # column 2 is untouched: its own block
+    assert find_blocks([Task(A=np.ones((1, 3)), b=np.ones(1))]) is None
+    sol = solve_hierarchical([Task(A=A, b=np.ones(1))], split=True)
+    assert sol.blocks == 2 and sol.x[2] == 0.0
+    np.testing.assert_allclose(sol.x[:2], 0.5, atol=1e-5)
+
+
+def test_zero_rows_are_kept_in_the_report():
+    """A row with no entries cannot be met or moved; it still counts in the level residual."""
+    A = np.array([[1.0, 0.0], [0.0, 1.0], [0.0, 0.0]])
+    sol = solve_hierarchical([Task(A=A, b=np.array([1.0, 2.0, 3.0]))], split=True)
+    assert sol.blocks == 2
+    assert sol.levels[0].eq_residual == pytest.approx(3.0, abs=1e-5)
+
+
+def test_bad_split_option():
+    with pytest.raises(TaskError, match="split"):
+        solve_hierarchical([Task(A=np.eye(2), b=np.ones(2))], split="yes")
