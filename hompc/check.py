@@ -62,7 +62,7 @@ def solve_lexicographic(
         SolverError: a level's QP did not reach an optimal status.
     """
     levs = as_levels(levels)
-    tasks = [lev.stacked() for lev in levs]
+    tasks = [lev.stacked().dense() for lev in levs]
     n = levs[0].n
     x_prev = np.zeros(n)
     for p, task in enumerate(tasks):

@@ -101,8 +101,6 @@ class LevelReport:
     eq_residual: float
     ineq_violation: float
     slack: np.ndarray
-    eq_residual_at_level: float
-    ineq_violation_at_level: float
     rank: int
     nullspace_dim: int
     held_rows: int
@@ -113,6 +111,27 @@ class LevelReport:
     x_partial: np.ndarray = field(repr=False)
     x_global: np.ndarray = field(repr=False)
     drift_bound: float = 0.0
+    rows: Task | None = field(default=None, repr=False)
+    _at_level: tuple[float, float] | None = field(default=None, init=False, repr=False)
+
+    def _residuals_at_level(self) -> tuple[float, float]:
+        if self._at_level is None:
+            if self.rows is None:
+                self._at_level = (self.eq_residual, self.ineq_violation)
+            else:
+                eq, viol, _ = _level_residuals(self.rows, self.x_global)
+                self._at_level = (eq, viol)
+        return self._at_level
+
+    @property
+    def eq_residual_at_level(self) -> float:
+        """``||A_p x - b_p||`` right after this level was solved (at ``x_global``)."""
+        return self._residuals_at_level()[0]
+
+    @property
+    def ineq_violation_at_level(self) -> float:
+        """``||max(C_p x - d_p, 0)||`` right after this level was solved (at ``x_global``)."""
+        return self._residuals_at_level()[1]
 
     @property
     def drift(self) -> float:
@@ -277,7 +296,6 @@ def solve_hierarchical(
     x = out.x_global[-1]
     reports = []
     for i, (lev, task) in enumerate(zip(levs, stacked)):
-        eq_lvl, viol_lvl, _ = _level_residuals(task, out.x_global[i])
         eq_res, viol, slack = _level_residuals(task, x)
         reports.append(
             LevelReport(
@@ -289,8 +307,6 @@ def solve_hierarchical(
                 eq_residual=eq_res,
                 ineq_violation=viol,
                 slack=slack,
-                eq_residual_at_level=eq_lvl,
-                ineq_violation_at_level=viol_lvl,
                 rank=int(out.rank[i]),
                 nullspace_dim=int(out.nullspace_dim[i]),
                 held_rows=int(out.held[i]),
@@ -301,6 +317,7 @@ def solve_hierarchical(
                 x_partial=out.x_global[i] - (out.x_global[i - 1] if i else 0.0),
                 x_global=out.x_global[i],
                 drift_bound=float(np.sqrt(out.bound_sq[i])),
+                rows=task,
             )
         )
     total = time.perf_counter() - t_start
@@ -406,7 +423,11 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
                     solver = "closed form"
             if z is None:
                 Nf = np.eye(nb) if N is None else N
-                z, tol_used, solver = _level_qp(i, A, b, C, d, x, Nf, held_C, held_bound, keep, opts)
+                if type(opts.be) is QuadprogBackend:
+                    z = _quadprog_one(A, b, C, d, x, Nf, held_C[keep], held_bound[keep], opts)
+                    solver = "quadprog"
+                if z is None:  # not quadprog, or quadprog refused: the general path and its retry ladder
+                    z, tol_used, solver = _level_qp(i, A, b, C, d, x, Nf, held_C, held_bound, keep, opts)
             dx = z if N is None else N @ z
             x_new = x + dx
             step = math.sqrt(float(dx @ dx))
@@ -667,6 +688,37 @@ def _quadprog_batch(todo, A, b, C, d, x, N, held_C, held_bound, keep, opts: _Opt
     return np.asarray(failed, dtype=np.int64)
 
 
+def _quadprog_one(A, b, C, d, x, N, held_C, bound, opts: _Options):
+    """One level QP (8) for quadprog: the matrices of :func:`hompc.qp.level_qp_matrices`, written
+    straight into quadprog's form (``min 1/2 xi' G xi - a' xi`` s.t. ``Cq' xi >= bq``).
+
+    Returns ``z``, or ``None`` if quadprog raises (the caller then takes the general path).
+    """
+    k, nz = C.shape[0], N.shape[1]
+    AN = A @ N
+    Q = np.zeros((nz + k, nz + k))
+    Q[:nz, :nz] = AN.T @ AN
+    Q[:nz, :nz] += Q[:nz, :nz].T
+    Q[:nz, :nz] *= 0.5
+    Q[np.arange(nz), np.arange(nz)] += opts.sigma
+    Q[np.arange(nz, nz + k), np.arange(nz, nz + k)] = 1.0
+    a = np.zeros(nz + k)
+    a[:nz] = -(AN.T @ (A @ x - b))
+    h = bound.size
+    Cq = np.zeros((nz + k, 2 * k + h))  # columns: -[C N, -I], -[0, -I], -[C_held N, 0]
+    Cq[:nz, :k] = -(C @ N).T
+    Cq[nz:, :k] = np.eye(k)
+    Cq[nz:, k : 2 * k] = np.eye(k)
+    Cq[:nz, 2 * k :] = -(held_C @ N).T
+    bq = np.concatenate(
+        [C @ x - d, np.zeros(k), held_C @ x - bound - opts.hold_tolerance * np.maximum(1.0, np.abs(bound))]
+    )
+    try:
+        return quadprog.solve_qp(Q, a, Cq, bq, 0)[0][:nz]
+    except ValueError:
+        return None
+
+
 def _level_qp(i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts: _Options):
     """One level's QP (8) through the backend, with the hold-tolerance retry ladder.
 
@@ -800,6 +852,7 @@ def solve_weighted(tasks, weights, *, backend="quadprog", sigma: float = 1e-6) -
     for i, t in enumerate(tasks):
         if not isinstance(t, Task):
             raise TaskError(f"solve_weighted: item {i} is a {type(t).__name__}, not a Task")
+    tasks = [t.dense() for t in tasks]  # one dense QP (sparse rows from large fleets included)
     if isinstance(weights, (int, float)):
         weights = [weights] * len(tasks)
     weights = list(weights)

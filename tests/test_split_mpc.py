@@ -94,3 +94,24 @@ def test_sparse_rows_give_the_dense_plan(monkeypatch, split):
     assert sparse[0].solution is not None
     for a, b in zip(sparse, dense):
         np.testing.assert_allclose(a.x, b.x, atol=1e-9)
+
+
+def test_weighted_mode_and_the_reference_accept_sparse_rows(monkeypatch):
+    """Weighted mode (one dense QP) and the explicit reference densify sparse rows; same answer as dense."""
+    from hompc.check import solve_lexicographic
+
+    mpc, states = _fleet_mpc("auto")
+    mpc.mode = "weighted"
+    dense = mpc.step(states)
+    point = mpc.linearise(states)
+    dense_levels, _ = mpc.build(point)
+    monkeypatch.setattr(task_base, "SPARSE_MIN_COLUMNS", 0)
+    mpc2, _ = _fleet_mpc("auto")
+    mpc2.mode = "weighted"
+    sparse = mpc2.step(states)
+    np.testing.assert_allclose(sparse.x, dense.x, atol=1e-9)
+    sparse_levels, _ = mpc2.build(mpc2.linearise(states))
+    assert any(lev.stacked().is_sparse for lev in sparse_levels)
+    x_sparse, _ = solve_lexicographic(sparse_levels[:4])
+    x_dense, _ = solve_lexicographic(dense_levels[:4])
+    np.testing.assert_allclose(x_sparse, x_dense, atol=1e-7)
