@@ -714,6 +714,8 @@ def _quadprog_one(A, b, C, d, x, N, held_C, bound, opts: _Options):
         [C @ x - d, np.zeros(k), held_C @ x - bound - opts.hold_tolerance * np.maximum(1.0, np.abs(bound))]
     )
     try:
+        if Cq.shape[1] == 0:
+            return quadprog.solve_qp(Q, a)[0][:nz]
         return quadprog.solve_qp(Q, a, Cq, bq, 0)[0][:nz]
     except ValueError:
         return None
