@@ -73,6 +73,7 @@ __all__ = [
     "capture_hierarchies",
     "scenario_controller",
     "profile_step",
+    "split_ablation",
     "format_table2",
     "format_rtf",
     "format_solvers",
@@ -625,6 +626,47 @@ def profile_step(mpc, states, time_s: float = 0.0) -> dict:
         "blocks": int(getattr(sol, "blocks", 1)),
         "n": int(mpc.layout.n),
         "rows": int(sum(lev.stacked().n_eq + lev.stacked().n_ineq for lev in levels)),
+    }
+
+
+def split_ablation(n_robots: int = 20, horizon: int = 4, steps: int = 3, *, seed: int = 0) -> dict:
+    """The Fig. 7 controller solved with and without the split into independent blocks, same steps.
+
+    Runs ``steps`` closed-loop steps (applying the split solution) and solves
+    every step's hierarchy both ways (:func:`hompc.solve_hierarchical` with
+    ``split=True`` and ``split=False``, quadprog, fast paths on).
+
+    Returns:
+        ``{"n_r", "n_c", "n", "blocks", "split_ms", "whole_ms", "max_dx"}``: median solve
+        times in ms and the largest difference between the two solutions over the steps.
+    """
+    from hompc.hqp import solve_hierarchical
+    from hompc.sim import plant_step
+
+    mpc, states = coverage_mpc(n_robots, horizon, seed=seed)
+    split_t, whole_t, gaps, blocks = [], [], [], 0
+    for k in range(steps):
+        point = mpc.linearise(states, k * mpc.dt)
+        levels, _ = mpc.build(point)
+        t0 = time.perf_counter()
+        a = solve_hierarchical(levels, split=True, sigma=mpc.sigma, tau=mpc.tau)
+        t1 = time.perf_counter()
+        b = solve_hierarchical(levels, split=False, sigma=mpc.sigma, tau=mpc.tau)
+        t2 = time.perf_counter()
+        split_t.append(t1 - t0)
+        whole_t.append(t2 - t1)
+        gaps.append(float(np.max(np.abs(a.x - b.x))))
+        blocks = a.blocks
+        res = mpc.step(states, time=k * mpc.dt)
+        states = plant_step(mpc, states, res.inputs)
+    return {
+        "n_r": n_robots,
+        "n_c": horizon,
+        "n": int(mpc.layout.n),
+        "blocks": int(blocks),
+        "split_ms": 1e3 * float(np.median(split_t)),
+        "whole_ms": 1e3 * float(np.median(whole_t)),
+        "max_dx": max(gaps),
     }
 
 

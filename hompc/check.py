@@ -146,11 +146,17 @@ def sigma_limit(tasks, sigmas=(1e-8, 1e-9), rtol: float = 1e-6, backend="quadpro
     the limit ``sigma -> 0`` of eq. (9). Some hierarchies have a level whose
     optimum is attained only far away (a constraint nearly orthogonal to the
     free directions); there ``sigma`` decides how far the solver goes, and no
-    finite ``sigma`` matches the limit. Those return ``None``.
+    finite ``sigma`` matches the limit. Those return ``None``, and so do
+    hierarchies on which the backend fails at the tiny ``sigma`` (the level
+    Hessians are then nearly singular; quadprog can report inconsistent
+    constraints or return a point that the solver layer rejects).
     """
     from hompc.hqp import solve_hierarchical
 
-    sols = [solve_hierarchical(tasks, backend=backend, sigma=s) for s in sigmas]
+    try:
+        sols = [solve_hierarchical(tasks, backend=backend, sigma=s) for s in sigmas]
+    except SolverError:
+        return None
     for a, b in zip(sols, sols[1:]):
         if level_disagreement(a, b) > rtol:
             return None

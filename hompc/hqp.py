@@ -679,7 +679,10 @@ def _quadprog_batch(todo, A, b, C, d, x, N, held_C, held_bound, keep, opts: _Opt
     for a, j in enumerate(todo):
         r = rows[a]
         try:
-            xi = quadprog.solve_qp(Q[a], -p[a], np.ascontiguousarray(-G[a][r].T), -rhs[a][r], 0)[0]
+            if not r.any():
+                xi = quadprog.solve_qp(Q[a], -p[a])[0]
+            else:
+                xi = quadprog.solve_qp(Q[a], -p[a], np.ascontiguousarray(-G[a][r].T), -rhs[a][r], 0)[0]
         except ValueError:
             failed.append(j)  # the general path retries with a wider hold margin or reports
             continue

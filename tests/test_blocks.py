@@ -66,6 +66,9 @@ def test_split_equals_each_block_alone_and_the_whole(spec, copies, others, seed)
     # the whole problem without split or shortcuts: the same computation, to round-off
     whole = solve_hierarchical(tasks, backend="quadprog", fast_paths=False, split=False)
     assert level_disagreement(split, whole) <= 1e-6
+    # the batched QPs of every level, without shortcuts, agree with the whole problem too
+    split_qp = solve_hierarchical(tasks, backend="quadprog", fast_paths=False, split=True)
+    assert level_disagreement(split_qp, whole) <= 1e-6
     # and the paper-like backend on the whole problem. It is accurate to round-off unless it
     # says otherwise (interior-point fallback, or the active-set answer flagged inaccurate).
     # Hierarchies whose result depends on sigma (a level optimum far away, see
