@@ -21,6 +21,14 @@ re-read from the actual solution after each level (``max(bound, C_bar x)``),
 so the tolerance cannot compound into infeasibility; how much it let a higher
 level worsen is reported by :meth:`HierarchicalSolution.priority_drift` and
 bounded by :attr:`LevelReport.drift_bound`.
+
+Independent blocks (:mod:`hompc.blocks`): when no row of any level couples
+two groups of variables, the hierarchy is solved group by group, the same
+computation in smaller pieces. One block runs :func:`_solve_one` (plain 2-D
+arrays); blocks of equal shape are stacked and run through :func:`_run`,
+the same steps on arrays of shape ``(blocks, rows, columns)``, with a QP call
+per block only where a level needs one. Reports add the blocks up (residual
+norms and drift bounds as l2 norms, ranks and null-space dimensions as sums).
 """
 
 from __future__ import annotations
