@@ -569,7 +569,12 @@ def _run(group, members: np.ndarray, start: int, st: dict, opts: _Options, out: 
                 for j in np.flatnonzero(needs & ok):
                     solvers[j] = "closed form"
             todo = np.flatnonzero(qp)
-            if todo.size and type(opts.be) is QuadprogBackend:
+            if todo.size == 1 and type(opts.be) is QuadprogBackend:
+                j = todo[0]
+                zj = _quadprog_one(A[j], b[j], C[j], d[j], x[j], N[j], held_C[j][keep[j]], held_bound[j][keep[j]], opts)
+                if zj is not None:
+                    z[j], solvers[j], todo = zj, "quadprog", todo[:0]
+            elif todo.size and type(opts.be) is QuadprogBackend:
                 todo = _quadprog_batch(todo, A, b, C, d, x, N, held_C, held_bound, keep, opts, z, solvers)
             for j in todo:
                 z[j], tol[j], solvers[j] = _level_qp(
