@@ -139,3 +139,60 @@ def test_zero_rows_are_kept_in_the_report():
 def test_bad_split_option():
     with pytest.raises(TaskError, match="split"):
         solve_hierarchical([Task(A=np.eye(2), b=np.ones(2))], split="yes")
+
+
+class _LyingBackend:
+    """Answers every level QP with a large step: the solver layer must catch it, block or not."""
+
+    name = "liar"
+
+    def solve_level(self, prob):
+        return np.full(prob.nz, 10.0), np.zeros(prob.k)
+
+
+class _FailingBackend:
+    name = "failing"
+
+    def solve_level(self, prob):
+        from hompc.backends import QPFailure
+
+        raise QPFailure("numerical trouble")
+
+
+def _two_boxed_blocks():
+    box = Task(C=np.vstack([np.eye(4), -np.eye(4)]), d=np.ones(8), name="box")
+    goal = Task(A=np.eye(4), b=np.array([5.0, 0.0, -5.0, 0.0]), name="goal")
+    return [box, goal]
+
+
+@pytest.mark.parametrize("backend", [_LyingBackend(), _FailingBackend()])
+def test_a_bad_block_answer_is_never_silent(backend):
+    """Four independent 1-variable blocks, batched: a wrong or failed level QP raises, naming the level."""
+    levels = _two_boxed_blocks()
+    assert find_blocks(levels).n_blocks == 4
+    with pytest.raises(SolverError) as err:
+        solve_hierarchical(levels, backend=backend, split=True)
+    assert err.value.level == 1 and err.value.tasks == ("goal",)
+    message = str(err.value)
+    assert "strict priority would be lost" in message or "numerical trouble" in message
+
+
+def test_a_remembered_split_is_dropped_when_new_rows_couple_its_blocks():
+    """Same shapes, new coupling: the cached split no longer fits, the blocks are searched again."""
+    rng = np.random.default_rng(5)
+    A = np.zeros((4, 80))
+    A[0, :40] = rng.normal(size=40)
+    A[1, 40:] = rng.normal(size=40)
+    A[2, :40] = rng.normal(size=40)
+    A[3, 40:] = rng.normal(size=40)
+    C = np.vstack([np.eye(80), -np.eye(80)])
+    levels = [Task(A=A, b=np.ones(4), name="eq"), Task(C=C, d=np.full(160, 0.5), name="box")]
+    assert find_blocks(levels).n_blocks == 2
+    coupled = A.copy()
+    coupled[3, 0] = 1.0  # row 3 now ties the two halves together
+    levels2 = [Task(A=coupled, b=np.ones(4), name="eq"), levels[1]]
+    assert find_blocks(levels2) is None
+    a = solve_hierarchical(levels2, split=True)
+    b = solve_hierarchical(levels2, split=False)
+    assert a.blocks == 1
+    np.testing.assert_allclose(a.x, b.x, atol=1e-12)
