@@ -40,6 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import quadprog
+from scipy.linalg.lapack import dgesdd as _gesdd
 
 from hompc.backends import QPFailure, QPInfeasible, get_backend
 from hompc.backends.quadprog_backend import QuadprogBackend
@@ -386,6 +387,7 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
     x = np.zeros(nb)
     N = None  # identity until the first equality level
     held_C = np.zeros((0, nb))
+    held_norm = np.zeros(0)  # ||c|| of each held row
     held_bound = np.zeros(0)
     held_of: list[tuple[int, int, int]] = []
     row_allow = np.zeros(0)
@@ -407,8 +409,7 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
             keep = np.ones(h, dtype=bool)
             if h:
                 HN = held_C if N is None else held_C @ N
-                row_norm = np.sqrt(np.einsum("ij,ij->i", held_C, held_C))
-                keep = np.sqrt(np.einsum("ij,ij->i", HN, HN)) > opts.drop_tolerance * np.maximum(row_norm, 1e-300)
+                keep = np.sqrt(np.einsum("ij,ij->i", HN, HN)) > opts.drop_tolerance * np.maximum(held_norm, 1e-300)
             n_held = int(np.count_nonzero(keep))
             n_drop = h - n_held
             tol_used = opts.hold_tolerance
@@ -417,7 +418,7 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
                 # Equalities only: regularised least squares in closed form from the SVD of
                 # A_p N_{p-1} (kept for eq. 6); the QP's optimum if it satisfies the held rows.
                 AN = A if N is None else A @ N
-                svd = np.linalg.svd(AN, full_matrices=True)
+                svd = _svd(AN)
                 U, sv, Vt = svd
                 q = sv.size
                 z = -(Vt[:q].T @ ((sv / (sv * sv + opts.sigma)) * (U[:, :q].T @ (A @ x - b))))
@@ -442,8 +443,8 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
             # What this step may cost the higher levels (see LevelReport.drift_bound):
             for j in eq_held:
                 eq_allow[j] += opts.tau * step
-            if h:
-                row_allow[~keep] += opts.drop_tolerance * np.linalg.norm(held_C[~keep], axis=1) * step
+            if n_drop:
+                row_allow[~keep] += opts.drop_tolerance * held_norm[~keep] * step
             if n_held:
                 bound = held_bound[keep]
                 excess = held_C[keep] @ x_new - bound
@@ -460,13 +461,14 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
             held_bound = np.maximum(held_bound, held_C @ x)
         if k:
             held_C = np.vstack([held_C, C])
+            held_norm = np.concatenate([held_norm, np.sqrt(np.einsum("ij,ij->i", C, C))])
             held_bound = np.concatenate([held_bound, np.maximum(d, C @ x)])
             held_of.append((i, h, h + k))
             row_allow = np.concatenate([row_allow, np.zeros(k)])
         rank = 0
         if m and nz > 0:
             if svd is None:
-                svd = np.linalg.svd(A if N is None else A @ N, full_matrices=True)
+                svd = _svd(A if N is None else A @ N)
             rank = int(np.count_nonzero(svd[1] > opts.tau))
             V = svd[2][rank:].T
             N = V if N is None else N @ V
@@ -488,6 +490,15 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
     for lvl, lo, hi in held_of:
         bound[lvl] += float(np.linalg.norm(row_allow[lo:hi]))
     out.bound_sq += bound * bound
+
+
+def _svd(M: np.ndarray):
+    """``U, s, Vt`` of a 2-D matrix, full matrices (LAPACK gesdd directly: less call overhead)."""
+    if M.shape[0] and M.shape[1]:
+        U, s, Vt, info = _gesdd(M, compute_uv=1, full_matrices=1)
+        if info == 0:
+            return U, s, Vt
+    return np.linalg.svd(M, full_matrices=True)
 
 
 def _priority_lost(level, row, excess, allowed, held_of, cols, opts: _Options):
