@@ -402,6 +402,7 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
         n_held = n_drop = 0
         tol_used = 0.0
         solver = ""
+        pieces = None
         # A level of inequalities that x_bar already satisfies has the unique optimum
         # x_p = 0, mu_p = 0 (its cost sigma/2 ||x_p||^2 + 1/2 ||mu_p||^2 is zero there): no QP.
         needs = nz > 0 and (m > 0 or (k > 0 and bool(np.any(C @ x > d))))
@@ -414,7 +415,15 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
             n_drop = h - n_held
             tol_used = opts.hold_tolerance
             z = None
-            if opts.fast_paths and k == 0:
+            pieces = None
+            if opts.fast_paths and k == 0 and N is None and h == 0 and m >= BLOCKWISE_MIN_ROWS:
+                pieces = _blockwise_first_level(A, b, x, opts)
+            if pieces is not None:
+                # the first equality level is block diagonal (e.g. the dynamics: one block per
+                # robot): closed form and null space block by block, the same as from one SVD
+                z, first_null = pieces
+                solver = "closed form"
+            elif opts.fast_paths and k == 0:
                 # Equalities only: regularised least squares in closed form from the SVD of
                 # A_p N_{p-1} (kept for eq. 6); the QP's optimum if it satisfies the held rows.
                 AN = A if N is None else A @ N
@@ -466,7 +475,10 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
             held_of.append((i, h, h + k))
             row_allow = np.concatenate([row_allow, np.zeros(k)])
         rank = 0
-        if m and nz > 0:
+        if m and nz > 0 and needs and pieces is not None:
+            N, rank = first_null
+            eq_held.append(i)
+        elif m and nz > 0:
             if svd is None:
                 svd = _svd(A if N is None else A @ N)
             rank = int(np.count_nonzero(svd[1] > opts.tau))
@@ -490,6 +502,49 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
     for lvl, lo, hi in held_of:
         bound[lvl] += float(np.linalg.norm(row_allow[lo:hi]))
     out.bound_sq += bound * bound
+
+
+BLOCKWISE_MIN_ROWS = 24
+"""A first equality level with at least this many rows is checked for independent blocks of its own."""
+
+
+def _blockwise_first_level(A, b, x, opts: _Options):
+    """Closed form and null space of the first equality level (``N = I``, nothing held) by blocks.
+
+    The level's rows alone may split into blocks (:func:`hompc.blocks.find_blocks`) even when
+    later levels couple them: the dynamics rows of a fleet are one block per robot. The
+    regularised least-squares step is then separable, and the block-diagonal union of the
+    blocks' orthonormal null-space bases is an orthonormal basis of the level's null space
+    with the same rank (the singular values are the union of the blocks'): the computation of
+    one SVD of the whole level, in pieces.
+
+    Returns ``(z, (N, rank))``, or ``None`` when the rows do not split.
+    """
+    n = A.shape[1]
+    blocks = find_blocks([Task._trusted(A, b, np.zeros((0, n)), np.zeros(0), "")])
+    if blocks is None:
+        return None
+    z = np.zeros(n)
+    bases = []
+    rank = 0
+    for group in blocks.groups:
+        Ab, bb = group.levels[0][0], group.levels[0][1]
+        U, s, Vt = np.linalg.svd(Ab, full_matrices=True)
+        r = _mv(Ab, x[group.cols]) - bb
+        q = s.shape[1]
+        coef = (s / (s * s + opts.sigma)) * np.einsum("bmq,bm->bq", U[:, :, :q], r)
+        z[group.cols] = -np.einsum("bqz,bq->bz", Vt[:, :q, :], coef)
+        ranks = np.count_nonzero(s > opts.tau, axis=1)
+        rank += int(ranks.sum())
+        for j in range(group.size):
+            bases.append((group.cols[j], Vt[j, ranks[j] :, :].T))
+    width = sum(V.shape[1] for _, V in bases)
+    N = np.zeros((n, width))
+    at = 0
+    for cols, V in bases:
+        N[cols, at : at + V.shape[1]] = V
+        at += V.shape[1]
+    return z, (N, rank)
 
 
 def _svd(M: np.ndarray):

@@ -196,3 +196,32 @@ def test_a_remembered_split_is_dropped_when_new_rows_couple_its_blocks():
     b = solve_hierarchical(levels2, split=False)
     assert a.blocks == 1
     np.testing.assert_allclose(a.x, b.x, atol=1e-12)
+
+
+def test_first_level_solved_by_blocks_when_only_later_levels_couple(monkeypatch):
+    """Dynamics-like first level (block diagonal), a coupling second level: the per-block closed form
+    and null space of the first level give the results of one SVD, level by level."""
+    import hompc.hqp as hqp
+
+    rng = np.random.default_rng(11)
+    blocks = [rng.normal(size=(6, 10)) for _ in range(5)]
+    A1 = np.zeros((30, 50))
+    for j, Bj in enumerate(blocks):
+        A1[6 * j : 6 * j + 6, 10 * j : 10 * j + 10] = Bj
+    A1[5] = 0.0  # a zero row in one block: rank 5 there, 6 elsewhere
+    couple = rng.normal(size=(8, 50))  # every block in every row
+    box = np.vstack([np.eye(50), -np.eye(50)])
+    levels = [
+        Task(A=A1, b=rng.normal(size=30), name="dynamics-like"),
+        Task(C=box, d=np.full(100, 2.0), name="box"),
+        Task(A=couple, b=10 * rng.normal(size=8), name="coupling"),
+    ]
+    assert find_blocks(levels) is None  # the hierarchy is one block
+    with_blocks = solve_hierarchical(levels)
+    assert with_blocks.levels[0].rank == 29
+    monkeypatch.setattr(hqp, "BLOCKWISE_MIN_ROWS", 10**9)
+    one_svd = solve_hierarchical(levels)
+    np.testing.assert_allclose(with_blocks.x, one_svd.x, atol=1e-10)
+    assert [r.nullspace_dim for r in with_blocks.levels] == [r.nullspace_dim for r in one_svd.levels]
+    ref = solve_hierarchical(levels, backend="cvxpy", fast_paths=False)
+    assert level_disagreement(with_blocks, ref) <= 1e-6
