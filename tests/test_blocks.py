@@ -69,12 +69,11 @@ def test_split_equals_each_block_alone_and_the_whole(spec, copies, others, seed)
     # the batched QPs of every level, without shortcuts, agree with the whole problem too
     split_qp = solve_hierarchical(tasks, backend="quadprog", fast_paths=False, split=True)
     assert level_disagreement(split_qp, whole) <= 1e-6
-    # and the paper-like backend on the whole problem. It is accurate to round-off unless it
-    # says otherwise (interior-point fallback, or the active-set answer flagged inaccurate).
-    # Hierarchies whose result depends on sigma (a level optimum far away, see
-    # hompc.check.sigma_limit) are compared only above: two solvers may part there.
-    # On the rare glued problem the cvxpy chain cannot solve at all (seen with ~20 variables
-    # and ~20 held rows under the "explore" profile) there is nothing to compare.
+    # and the paper-like backend on the whole problem, where it is a trustworthy referee: its
+    # active-set answer, not flagged inaccurate, and a hierarchy whose result does not hinge on
+    # sigma (hompc.check.sigma_limit). Its fallbacks are not: the explore profile found a glued
+    # problem where the Clarabel fallback is 1 % off while quadprog matches the explicit
+    # lexicographic reference to 1e-6. Those cases rest on the two checks above.
     if sigma_limit(tasks) is None:
         return
     with warnings.catch_warnings(record=True) as caught:
@@ -83,9 +82,10 @@ def test_split_equals_each_block_alone_and_the_whole(spec, copies, others, seed)
             ref = solve_hierarchical(tasks, backend="cvxpy", fast_paths=False, split=False)
         except SolverError:
             return
-    flagged = any("CLARABEL" in r.solver for r in ref.levels) or any("inaccurate" in str(w.message) for w in caught)
+    if any("CLARABEL" in r.solver for r in ref.levels) or any("inaccurate" in str(w.message) for w in caught):
+        return
     gap = level_disagreement(split, ref)
-    assert gap <= (1e-4 if flagged else 1e-6), f"split and cvxpy differ by {gap:.3g}"
+    assert gap <= 1e-6, f"split and cvxpy differ by {gap:.3g}"
 
 
 def test_blocks_of_equal_shape_are_batched_and_ranks_may_differ():
