@@ -90,8 +90,13 @@ class LevelReport:
     inequality rows kept in / dropped from this level's QP (summed over the
     independent blocks whose QP ran, see :mod:`hompc.blocks`); ``hold_tolerance``
     is the relative margin they were held with; ``solver`` names the QP solver
-    that answered (empty when the level needed no QP); ``x_partial`` is ``N_{p-1} x_p``
+    that answered (empty when the level needed no QP; comma-separated when
+    blocks were answered differently, e.g. ``"closed form, quadprog"``); ``x_partial`` is ``N_{p-1} x_p``
     and ``x_global`` is ``x_bar_p`` of eq. (4).
+
+    ``rows`` is the level's stacked task (its rows of eq. 3, weights applied);
+    the ``*_at_level`` residuals are computed from it and ``x_global`` on
+    first access.
 
     ``drift_bound`` is what the algorithm guarantees for this level against
     all lower levels, accumulated while solving: a later step ``dx`` can
@@ -302,7 +307,7 @@ def solve_hierarchical(
             else:
                 _solve_group(group, opts, out)
         n_blocks = blocks.n_blocks
-    x = out.x_global[-1]
+    x = out.x_global[-1].copy()
     reports = []
     for i, (lev, task) in enumerate(zip(levs, stacked)):
         eq_res, viol, slack = _level_residuals(task, x)
