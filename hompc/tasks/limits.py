@@ -12,23 +12,10 @@ from hompc.tasks.base import (
     cached,
     group_selection,
     scatter,
-    selected_groups,
-    stack_rows,
     use_sparse,
 )
 
 __all__ = ["InputLimits", "InputRateLimits"]
-
-
-def _inequality(n: int, cols: np.ndarray, coef: np.ndarray, bound: np.ndarray):
-    """Rows ``sum coef * x[cols] <= bound`` for entries with a finite bound.
-
-    ``cols`` and ``coef`` have shape (r, w) (w entries per row), ``bound`` (r,).
-    """
-    keep = np.isfinite(bound)
-    cols, coef, bound = cols[keep], coef[keep], bound[keep]
-    rows = np.broadcast_to(np.arange(bound.size)[:, None], cols.shape)
-    return scatter(bound.size, n, rows, cols, coef), bound
 
 
 class InputLimits(FleetTask):
@@ -60,9 +47,7 @@ class InputLimits(FleetTask):
             parts += [u_max - u_bar, u_bar - u_min]
         bound = np.concatenate(parts)
         d = bound if keep is None else bound[keep]
-        if not all_finite(d):  # a non-finite nominal input: drop its rows as the general path does
-            return self._rows_general(point)
-        return Task._rows(self.name, lay.n, C=C, d=d)
+        return _finite_rows(self.name, lay.n, C, d)
 
     def _structure(self, lay):
         """Rows with finite limits: constant ``C``, which bounds to keep, per type the input index and limits.
@@ -92,28 +77,6 @@ class InputLimits(FleetTask):
         r = int(np.count_nonzero(keep))
         C = scatter(r, lay.n, np.arange(r), np.concatenate(cols)[keep], np.concatenate(coef)[keep])
         return C, (None if keep.all() else keep), groups
-
-    def _rows_general(self, point: LinearisationPoint) -> Task:
-        """The rows without cached structure: a bound that is not finite gives no row."""
-        lay = point.layout
-        selected = self.select_robots(lay.fleet)
-        steps = self.select_steps(lay.horizon)
-        Cs, ds = [], []
-        for gp, slots, robots in selected_groups(point, selected):
-            cols = lay.input_columns(robots)[:, steps]  # (m, q, nu)
-            u_bar = gp.inputs[slots][:, steps]
-            u_max = np.stack([lay.fleet[i].input_max for i in robots])[:, None, :]
-            u_min = np.stack([lay.fleet[i].input_min for i in robots])[:, None, :]
-            c = cols.reshape(-1, 1)
-            cols2 = np.concatenate([c, c])
-            coef = np.concatenate([np.ones_like(c, dtype=float), -np.ones_like(c, dtype=float)])
-            bound = np.concatenate([(u_max - u_bar).ravel(), (u_bar - u_min).ravel()])
-            C, d = _inequality(lay.n, cols2, coef, bound)
-            Cs.append(C)
-            ds.append(d)
-        if not Cs:
-            return self.empty(lay)
-        return Task(C=stack_rows(Cs, lay.n), d=np.concatenate(ds), name=self.name)
 
 
 class InputRateLimits(FleetTask):
@@ -166,9 +129,7 @@ class InputRateLimits(FleetTask):
             parts += [du_max - du_bar, du_bar - du_min]
         bound = np.concatenate(parts)
         d = bound if keep is None else bound[keep]
-        if not all_finite(d):  # e.g. a NaN last input: drop its rows as the general path does
-            return self._rows_general(point)
-        return Task._rows(self.name, lay.n, C=C, d=d)
+        return _finite_rows(self.name, lay.n, C, d)
 
     def _structure(self, lay, missing: tuple[int, ...]):
         """Rows with finite limits: constant ``C``, which bounds to keep, and per type the active entries.
@@ -208,47 +169,13 @@ class InputRateLimits(FleetTask):
         C = scatter(r, lay.n, rows, np.concatenate(cols)[keep], np.concatenate(coef)[keep])
         return C, (None if keep.all() else keep), groups
 
-    def _rows_general(self, point: LinearisationPoint) -> Task:
-        """The rows without cached structure: a bound that is not finite gives no row."""
-        lay = point.layout
-        selected = self.select_robots(lay.fleet)
-        steps = self.select_steps(lay.horizon)
-        Cs, ds = [], []
-        for gp, slots, robots in selected_groups(point, selected):
-            m, nu = robots.size, gp.inputs.shape[2]
-            cols = lay.input_columns(robots)  # (m, nc, nu)
-            u_bar = gp.inputs[slots]
-            last = [point.last_inputs[i] for i in robots]
-            have_last = np.array([u is not None for u in last])
-            u_last = np.stack([u if u is not None else np.full(nu, np.nan) for u in last])
-            # previous input and its column for every step: k = 0 uses the last applied input (no column)
-            prev_u = np.concatenate([u_last[:, None, :], u_bar[:, :-1]], axis=1)
-            prev_cols = np.concatenate([np.full((m, 1, nu), -1), cols[:, :-1]], axis=1)
-            active = np.ones((m, lay.horizon), dtype=bool)
-            active[:, 0] = self.tie_first & have_last
-            mask = np.zeros(lay.horizon, dtype=bool)
-            mask[steps] = True
-            active &= mask[None]
-            du_bar = u_bar - prev_u
-            du_max = np.stack([lay.fleet[i].rate_max for i in robots])[:, None, :]
-            du_min = np.stack([lay.fleet[i].rate_min for i in robots])[:, None, :]
-            sel = np.broadcast_to(active[:, :, None], cols.shape)
-            c_now, c_prev = cols[sel], prev_cols[sel]
-            upper = (du_max - du_bar)[sel]
-            lower = (du_bar - du_min)[sel]
-            pair_cols = np.stack([c_now, c_prev], axis=1)
-            ones = np.broadcast_to(np.array([1.0, -1.0]), pair_cols.shape)
-            C, d = _inequality(
-                lay.n,
-                np.concatenate([pair_cols, pair_cols]),
-                np.concatenate([ones, -ones]),
-                np.concatenate([upper, lower]),
-            )
-            Cs.append(C)
-            ds.append(d)
-        if not Cs:
-            return self.empty(lay)
-        return Task(C=stack_rows(Cs, lay.n), d=np.concatenate(ds), name=self.name)
+
+def _finite_rows(name: str, n: int, C, d: np.ndarray) -> Task:
+    """The rows ``C x <= d`` whose bound is finite: a non-finite nominal or last input gives no row."""
+    if not all_finite(d):
+        finite = np.isfinite(d)
+        C, d = C[finite], d[finite]
+    return Task._rows(name, n, C=C, d=d)
 
 
 def _last_inputs(last: list, robots: np.ndarray, nu: int) -> np.ndarray:
