@@ -446,11 +446,7 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
                     solver = "closed form"
             if z is None:
                 Nf = np.eye(nb) if N is None else N
-                if type(opts.be) is QuadprogBackend:
-                    z = _quadprog_one(A, b, C, d, x, Nf, held_C[keep], held_bound[keep], opts)
-                    solver = "quadprog"
-                if z is None:  # not quadprog, or quadprog refused: the general path and its retry ladder
-                    z, tol_used, solver = _level_qp(i, A, b, C, d, x, Nf, held_C, held_bound, keep, opts)
+                z, tol_used, solver = _level_qp(i, A, b, C, d, x, Nf, held_C, held_bound, keep, opts)
             dx = z if N is None else N @ z
             x_new = x + dx
             step = math.sqrt(float(dx @ dx))
@@ -640,12 +636,7 @@ def _run(group, members: np.ndarray, start: int, st: dict, opts: _Options, out: 
                 for j in np.flatnonzero(needs & ok):
                     solvers[j] = "closed form"
             todo = np.flatnonzero(qp)
-            if todo.size == 1 and type(opts.be) is QuadprogBackend:
-                j = todo[0]
-                zj = _quadprog_one(A[j], b[j], C[j], d[j], x[j], N[j], held_C[j][keep[j]], held_bound[j][keep[j]], opts)
-                if zj is not None:
-                    z[j], solvers[j], todo = zj, "quadprog", todo[:0]
-            elif todo.size and type(opts.be) is QuadprogBackend:
+            if todo.size and type(opts.be) is QuadprogBackend:
                 todo = _quadprog_batch(todo, A, b, C, d, x, N, held_C, held_bound, keep, opts, z, solvers)
             for j in todo:
                 z[j], tol[j], solvers[j] = _level_qp(
@@ -773,39 +764,6 @@ def _quadprog_batch(todo, A, b, C, d, x, N, held_C, held_bound, keep, opts: _Opt
         z[j] = xi[:nz]
         solvers[j] = "quadprog"
     return np.asarray(failed, dtype=np.int64)
-
-
-def _quadprog_one(A, b, C, d, x, N, held_C, bound, opts: _Options):
-    """One level QP (8) for quadprog: the matrices of :func:`hompc.qp.level_qp_matrices`, written
-    straight into quadprog's form (``min 1/2 xi' G xi - a' xi`` s.t. ``Cq' xi >= bq``).
-
-    Returns ``z``, or ``None`` if quadprog raises (the caller then takes the general path).
-    """
-    k, nz = C.shape[0], N.shape[1]
-    AN = A @ N
-    Q = np.zeros((nz + k, nz + k))
-    Q[:nz, :nz] = AN.T @ AN
-    Q[:nz, :nz] += Q[:nz, :nz].T
-    Q[:nz, :nz] *= 0.5
-    Q[np.arange(nz), np.arange(nz)] += opts.sigma
-    Q[np.arange(nz, nz + k), np.arange(nz, nz + k)] = 1.0
-    a = np.zeros(nz + k)
-    a[:nz] = -(AN.T @ (A @ x - b))
-    h = bound.size
-    Cq = np.zeros((nz + k, 2 * k + h))  # columns: -[C N, -I], -[0, -I], -[C_held N, 0]
-    Cq[:nz, :k] = -(C @ N).T
-    Cq[nz:, :k] = np.eye(k)
-    Cq[nz:, k : 2 * k] = np.eye(k)
-    Cq[:nz, 2 * k :] = -(held_C @ N).T
-    bq = np.concatenate(
-        [C @ x - d, np.zeros(k), held_C @ x - bound - opts.hold_tolerance * np.maximum(1.0, np.abs(bound))]
-    )
-    try:
-        if Cq.shape[1] == 0:
-            return quadprog.solve_qp(Q, a)[0][:nz]
-        return quadprog.solve_qp(Q, a, Cq, bq, 0)[0][:nz]
-    except ValueError:
-        return None
 
 
 def _level_qp(i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts: _Options):
