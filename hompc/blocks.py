@@ -41,14 +41,10 @@ class BlockGroup:
         cols: (B, nb) global columns of each block, increasing.
         levels: per level ``(A, b, C, d)`` with shapes (B, m, nb), (B, m),
             (B, k, nb), (B, k).
-        eq_rows, ineq_rows: per level, (B, m) and (B, k) row indices of the
-            block's rows in the level's stacked task.
     """
 
     cols: np.ndarray
     levels: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
-    eq_rows: list[np.ndarray]
-    ineq_rows: list[np.ndarray]
 
     @property
     def size(self) -> int:
@@ -144,8 +140,9 @@ def _entries(tasks):
 def _structure(tasks, mats, n):
     """Components of the row-column graph and, per group of equal shape, columns and rows.
 
-    Returns ``(K, groups)``, each group ``(cols (B, nb), [rows (B, m_q) per matrix q],
-    row_local, local_col)`` where matrix ``q`` is ``A`` (even) or ``C`` (odd) of level ``q // 2``.
+    Returns ``(K, groups)``, each group ``(cols (B, nb), [rows (B, m_q) per matrix q])``: the
+    block's columns and, per matrix, the indices of its rows, where matrix ``q`` is ``A``
+    (even) or ``C`` (odd) of level ``q // 2``. ``groups`` is ``None`` when ``K == 1``.
     """
     offsets = np.cumsum([0] + [m[0] for m in mats])
     n_rows = int(offsets[-1])
@@ -191,7 +188,7 @@ def _structure(tasks, mats, n):
             sel = np.flatnonzero(mem_row >= 0)
             idx[mem_row[sel], row_local[q][sel]] = sel
             rows.append(idx)
-        groups.append((cols, rows, member_of))
+        groups.append((cols, rows))
     return K, groups
 
 
@@ -201,7 +198,7 @@ def _gather_dense(tasks, K, structure) -> Blocks | None:
     flat = [(M.reshape(-1), v) for t in tasks for M, v in ((t.A, t.b), (t.C, t.d))]
     inside = np.zeros(len(flat), dtype=np.int64)
     groups = []
-    for cols, rows, _ in structure:
+    for cols, rows in structure:
         levels = []
         for p in range(len(tasks)):
             pair = []
@@ -212,7 +209,7 @@ def _gather_dense(tasks, K, structure) -> Blocks | None:
                 inside[q] += np.count_nonzero(block)
                 pair += [block, v[idx]]
             levels.append(tuple(pair))
-        groups.append(BlockGroup(cols, levels, rows[0::2], rows[1::2]))
+        groups.append(BlockGroup(cols, levels))
     for q, (M, _) in enumerate(flat):
         if inside[q] != np.count_nonzero(M):
             return None
@@ -222,10 +219,10 @@ def _gather_dense(tasks, K, structure) -> Blocks | None:
 def _gather_sparse(tasks, mats, K, structure, n) -> Blocks:
     """Blocks scattered from the nonzero entries (large sparse levels)."""
     local_col = np.empty(n, dtype=np.int64)
-    for cols, _, _ in structure:
+    for cols, _ in structure:
         local_col[cols] = np.arange(cols.shape[1])[None]
     groups = []
-    for cols, rows, _ in structure:
+    for cols, rows in structure:
         B, nb = cols.shape
         member_of_col = np.full(n, -1, dtype=np.int64)
         member_of_col[cols] = np.arange(B)[:, None]
@@ -245,5 +242,5 @@ def _gather_sparse(tasks, mats, K, structure, n) -> Blocks:
                 block[mem[keep], local_row[nz_row[keep]], local_col[nz_col[keep]]] = nz_val[keep]
                 pair += [block, vec[idx]]
             levels.append(tuple(pair))
-        groups.append(BlockGroup(cols, levels, rows[0::2], rows[1::2]))
+        groups.append(BlockGroup(cols, levels))
     return Blocks(n=n, n_blocks=K, groups=groups)
