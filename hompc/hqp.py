@@ -649,9 +649,7 @@ def _run(group, members: np.ndarray, start: int, st: dict, opts: _Options, out: 
             for j in eq_held:
                 eq_allow[:, j] += opts.tau * step
             if h:
-                row_allow = row_allow + np.where(
-                    keep, 0.0, opts.drop_tolerance * np.linalg.norm(held_C, axis=2) * step[:, None]
-                )
+                row_allow = row_allow + np.where(keep, 0.0, opts.drop_tolerance * row_norm * step[:, None])
                 excess = _mv(held_C, x_new) - held_bound
                 allowed = (tol[:, None] + 1e-7) * np.maximum(1.0, np.abs(held_bound))
                 counted = keep & needs[:, None]
