@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse.csgraph import breadth_first_tree, connected_components
 
 from hompc.task import Task
 
@@ -41,10 +41,13 @@ class BlockGroup:
         cols: (B, nb) global columns of each block, increasing.
         levels: per level ``(A, b, C, d)`` with shapes (B, m, nb), (B, m),
             (B, k, nb), (B, k).
+        rows: per matrix (``A`` then ``C`` of each level) the (B, m) global row
+            indices of each block's rows, in the order of ``levels``.
     """
 
     cols: np.ndarray
     levels: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
+    rows: list[np.ndarray]
 
     @property
     def size(self) -> int:
@@ -72,49 +75,60 @@ def _rank_within(labels: np.ndarray, n_labels: int) -> np.ndarray:
 
 _CACHE: dict = {}
 _CACHE_SIZE = 8
-_SINGLE = "one block"
 
 
 def find_blocks(tasks: list[Task], *, min_columns: int = 0) -> Blocks | None:
     """Split the stacked levels ``tasks`` into independent blocks.
 
-    Returns ``None`` when every matrix is dense and there is only one block,
-    or ``n < min_columns`` (too small to be worth the search): the caller then
-    solves the problem whole.
+    Returns ``None`` when there is only one block, or when every matrix is
+    dense and ``n < min_columns`` (too small to be worth the search): the
+    caller then solves the problem whole.
 
-    For dense levels the split found last time for the same shapes is tried
-    first (an MPC asks the same question every step): it is kept when every
-    nonzero entry still lies inside its blocks, which makes it a valid split
-    of the new rows too; otherwise the search runs again. A "one block"
-    answer is remembered for the same shapes and numbers of nonzero entries.
-    Either way a remembered answer may be coarser than the new pattern
-    allows: still exact (solving coupled blocks together is always exact),
-    at worst slower.
+    For dense levels the answer found last time for the same shapes is tried
+    first (an MPC asks the same question every step). A split is kept when
+    every nonzero entry still lies inside its blocks, which makes it a valid
+    split of the new rows too. A "one block" answer is kept when the entries
+    of a spanning tree of the old row-column graph are all still nonzero: they
+    alone connect every column. Otherwise the search runs again. A kept split
+    may be coarser than the new pattern allows: still exact (solving coupled
+    blocks together is always exact), at worst slower.
     """
     n = tasks[0].n
     any_sparse = any(sp.issparse(t.A) or sp.issparse(t.C) for t in tasks)
     if not any_sparse and n < min_columns:
         return None
-    key = single_key = None
+    key = None
     if not any_sparse:
         key = (n, tuple((t.n_eq, t.n_ineq) for t in tasks))
         cached = _CACHE.get(key)
         if cached is not None:
-            blocks = _gather_dense(tasks, *cached)
-            if blocks is not None:
-                return blocks
-        single_key = (key, tuple((np.count_nonzero(t.A), np.count_nonzero(t.C)) for t in tasks))
-        if single_key in _CACHE:
-            return None
+            if cached[0] is _connected:
+                if _connected(tasks, cached[1]):
+                    return None
+            else:
+                blocks = _gather_dense(tasks, *cached)
+                if blocks is not None:
+                    return blocks
     mats = _entries(tasks)
     K, structure = _structure(tasks, mats, n)
-    if K == 1 and not any_sparse:
-        _remember(single_key, _SINGLE)
+    if K == 1:
+        if not any_sparse:
+            _remember(key, (_connected, structure))
         return None
     if any_sparse:
         return _gather_sparse(tasks, mats, K, structure, n)
     _remember(key, (K, structure))
     return _gather_dense(tasks, K, structure)
+
+
+def _connected(tasks, witness) -> bool:
+    """Whether the entries ``witness`` ({matrix q: flat indices}) are all nonzero in ``tasks``."""
+    for q, idx in witness.items():
+        t = tasks[q // 2]
+        M = t.A if q % 2 == 0 else t.C
+        if not np.all(M.reshape(-1)[idx]):
+            return False
+    return True
 
 
 def _remember(key, value) -> None:
@@ -142,7 +156,8 @@ def _structure(tasks, mats, n):
 
     Returns ``(K, groups)``, each group ``(cols (B, nb), [rows (B, m_q) per matrix q])``: the
     block's columns and, per matrix, the indices of its rows, where matrix ``q`` is ``A``
-    (even) or ``C`` (odd) of level ``q // 2``. ``groups`` is ``None`` when ``K == 1``.
+    (even) or ``C`` (odd) of level ``q // 2``. When ``K == 1``, ``groups`` is instead the
+    entries of a spanning tree, which prove the graph connected (:func:`_connected`).
     """
     offsets = np.cumsum([0] + [m[0] for m in mats])
     n_rows = int(offsets[-1])
@@ -159,7 +174,7 @@ def _structure(tasks, mats, n):
     col_label = relabel[col_label.reshape(-1)]
     K = order.size
     if K == 1:
-        return 1, None
+        return 1, _spanning_entries(graph, mats, offsets, n_rows, n)
     comp_of_raw = np.full(raw.max() + 1, 0, dtype=np.int64)
     comp_of_raw[col_raw] = col_label  # rows without entries keep component 0
     n_cols = np.bincount(col_label, minlength=K)
@@ -192,6 +207,19 @@ def _structure(tasks, mats, n):
     return K, groups
 
 
+def _spanning_entries(graph, mats, offsets, n_rows: int, n: int) -> dict:
+    """Entries of a spanning tree of the connected row-column graph: ``{matrix q: flat indices}``."""
+    tree = breadth_first_tree(graph, n_rows, directed=False).tocoo()
+    row_node = np.minimum(tree.row, tree.col)  # every edge joins a row node (< n_rows) and a column node
+    col = np.maximum(tree.row, tree.col) - n_rows
+    q_of = np.searchsorted(offsets, row_node, side="right") - 1
+    witness = {}
+    for q in np.unique(q_of):
+        sel = q_of == q
+        witness[int(q)] = (row_node[sel] - offsets[q]) * n + col[sel]
+    return witness
+
+
 def _gather_dense(tasks, K, structure) -> Blocks | None:
     """Blocks copied out of dense levels; ``None`` if an entry lies outside the blocks."""
     n = tasks[0].n
@@ -209,7 +237,7 @@ def _gather_dense(tasks, K, structure) -> Blocks | None:
                 inside[q] += np.count_nonzero(block)
                 pair += [block, v[idx]]
             levels.append(tuple(pair))
-        groups.append(BlockGroup(cols, levels))
+        groups.append(BlockGroup(cols, levels, rows))
     for q, (M, _) in enumerate(flat):
         if inside[q] != np.count_nonzero(M):
             return None
@@ -242,5 +270,5 @@ def _gather_sparse(tasks, mats, K, structure, n) -> Blocks:
                 block[mem[keep], local_row[nz_row[keep]], local_col[nz_col[keep]]] = nz_val[keep]
                 pair += [block, vec[idx]]
             levels.append(tuple(pair))
-        groups.append(BlockGroup(cols, levels))
+        groups.append(BlockGroup(cols, levels, rows))
     return Blocks(n=n, n_blocks=K, groups=groups)

@@ -387,20 +387,30 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
 
     The same steps as the batched :func:`_run`, written for a single problem
     (fewer array operations per level, which is what small problems pay for).
+    The inequality rows of all levels are stacked once; the rows held at level
+    ``i`` are the first ``off[i]`` of them (eq. 13 holds levels in order).
     """
     nb = levels[0][0].shape[1]
     x = np.zeros(nb)
     N = None  # identity until the first equality level
-    held_C = np.zeros((0, nb))
-    held_norm = np.zeros(0)  # ||c|| of each held row
-    held_bound = np.zeros(0)
+    off = np.cumsum([0] + [lev[2].shape[0] for lev in levels])
+    C_all = np.vstack([lev[2] for lev in levels]) if off[-1] else np.zeros((0, nb))
+    norm_all = np.sqrt(np.einsum("ij,ij->i", C_all, C_all))  # ||c|| of each row
+    bound_all = np.zeros(off[-1])  # held bounds of the rows held so far
+    row_allow = np.zeros(off[-1])
     held_of: list[tuple[int, int, int]] = []
-    row_allow = np.zeros(0)
     eq_held: list[int] = []
     eq_allow = np.zeros(len(levels))
+    moved = False  # x changed since the held bounds were last re-read
     for i, (A, b, C, d) in enumerate(levels):
         t0 = time.perf_counter()
-        m, k, h = A.shape[0], C.shape[0], held_C.shape[0]
+        m, k, h = A.shape[0], C.shape[0], int(off[i])
+        held_C, held_norm = C_all[:h], norm_all[:h]
+        if h and moved:
+            # Re-read the held bounds from the actual solution (eq. 13); unchanged while x is.
+            bound_all[:h] = np.maximum(bound_all[:h], held_C @ x)
+            moved = False
+        held_bound = bound_all[:h]
         nz = nb if N is None else N.shape[1]
         svd = None
         AN = None
@@ -410,7 +420,8 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
         pieces = None
         # A level of inequalities that x_bar already satisfies has the unique optimum
         # x_p = 0, mu_p = 0 (its cost sigma/2 ||x_p||^2 + 1/2 ||mu_p||^2 is zero there): no QP.
-        needs = nz > 0 and (m > 0 or (k > 0 and bool(np.any(C @ x > d))))
+        Cx = C @ x if k else None
+        needs = nz > 0 and (m > 0 or (k > 0 and bool(np.any(Cx > d))))
         if needs:
             keep = np.ones(h, dtype=bool)
             if h:
@@ -421,6 +432,7 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
             tol_used = opts.hold_tolerance
             z = None
             pieces = None
+            seed = None  # held rows the closed form violated: where the relaxed QP starts
             if opts.fast_paths and k == 0 and N is None and h == 0 and m >= BLOCKWISE_MIN_ROWS:
                 pieces = _blockwise_first_level(A, b, x, opts)
             if pieces is not None:
@@ -438,15 +450,19 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
                 z = -(Vt[:q].T @ ((sv / (sv * sv + opts.sigma)) * (U[:, :q].T @ (A @ x - b))))
                 if n_held:
                     step = z if N is None else N @ z
-                    lhs = held_C[keep] @ (x + step)
-                    bound = held_bound[keep]
-                    if np.any(lhs > bound + opts.hold_tolerance * np.maximum(1.0, np.abs(bound))):
+                    lim = held_bound + opts.hold_tolerance * np.maximum(1.0, np.abs(held_bound))
+                    over = keep & (held_C @ (x + step) > lim)
+                    if over.any():
                         z = None
+                        seed = over
                 if z is not None:
                     solver = "closed form"
             if z is None:
                 Nf = np.eye(nb) if N is None else N
-                z, tol_used, solver = _level_qp(i, A, b, C, d, x, Nf, held_C, held_bound, keep, opts)
+                if opts.fast_paths:
+                    z, tol_used, solver = _level_qp_relaxed(i, A, b, C, d, x, Nf, held_C, held_bound, keep, opts, seed)
+                else:
+                    z, tol_used, solver = _level_qp(i, A, b, C, d, x, Nf, held_C, held_bound, keep, opts)
             dx = z if N is None else N @ z
             x_new = x + dx
             step = math.sqrt(float(dx @ dx))
@@ -454,27 +470,23 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
             for j in eq_held:
                 eq_allow[j] += opts.tau * step
             if n_drop:
-                row_allow[~keep] += opts.drop_tolerance * held_norm[~keep] * step
+                row_allow[:h][~keep] += opts.drop_tolerance * held_norm[~keep] * step
             if n_held:
                 bound = held_bound[keep]
                 excess = held_C[keep] @ x_new - bound
                 allowed = (tol_used + 1e-7) * np.maximum(1.0, np.abs(bound))
-                row_allow[keep] += allowed
+                row_allow[:h][keep] += allowed
                 worst = int(np.argmax(excess - allowed))
                 if excess[worst] > allowed[worst]:
                     _priority_lost(
                         i, int(np.flatnonzero(keep)[worst]), excess[worst], allowed[worst], held_of, cols, opts
                     )
             x = x_new
-        # Re-read the held bounds from the actual solution, then hold this level (eq. 13).
-        if h:
-            held_bound = np.maximum(held_bound, held_C @ x)
+            moved = True
         if k:
-            held_C = np.vstack([held_C, C])
-            held_norm = np.concatenate([held_norm, np.sqrt(np.einsum("ij,ij->i", C, C))])
-            held_bound = np.concatenate([held_bound, np.maximum(d, C @ x)])
+            # hold this level (eq. 13); the rows held before are re-read at the next level
+            bound_all[h : h + k] = np.maximum(d, C @ x if moved else Cx)
             held_of.append((i, h, h + k))
-            row_allow = np.concatenate([row_allow, np.zeros(k)])
         rank = 0
         if m and nz > 0 and needs and pieces is not None:
             N, rank = first_null
@@ -519,23 +531,48 @@ def _blockwise_first_level(A, b, x, opts: _Options):
     with the same rank (the singular values are the union of the blocks'): the computation of
     one SVD of the whole level, in pieces.
 
+    The factorisation depends on ``A`` only. When ``A`` is the same matrix as in the previous
+    call with this shape and ``tau`` (the dynamics of a linear model, e.g. omnidirectional
+    robots, are the same at every MPC step), it is reused: the same numbers, not recomputed.
+
     Returns ``(z, (N, rank))``, or ``None`` when the rows do not split.
     """
     n = A.shape[1]
-    blocks = find_blocks([Task._trusted(A, b, np.zeros((0, n)), np.zeros(0), "")])
-    if blocks is None:
-        return None
+    key = (A.shape, opts.tau)
+    hit = _FIRST_LEVEL.get(key)
+    if hit is not None and np.array_equal(hit[0], A):
+        factors, N, rank = hit[1:]
+    else:
+        blocks = find_blocks([Task._trusted(A, b, np.zeros((0, n)), np.zeros(0), "")])
+        if blocks is None:
+            return None
+        factors, N, rank = _factor_blocks(blocks, n, opts.tau)
+        N.setflags(write=False)  # shared with later calls: nothing may change it in place
+        if len(_FIRST_LEVEL) >= 8:
+            _FIRST_LEVEL.pop(next(iter(_FIRST_LEVEL)))
+        _FIRST_LEVEL[key] = (A.copy(), factors, N, rank)
     z = np.zeros(n)
-    bases = []
-    rank = 0
-    for group in blocks.groups:
-        Ab, bb = group.levels[0][0], group.levels[0][1]
-        U, s, Vt = np.linalg.svd(Ab, full_matrices=True)
-        r = _mv(Ab, x[group.cols]) - bb
+    residual = A @ x - b
+    for cols, rows, U, s, Vt in factors:
+        r = residual[rows]
         q = s.shape[1]
         coef = (s / (s * s + opts.sigma)) * np.einsum("bmq,bm->bq", U[:, :, :q], r)
-        z[group.cols] = -np.einsum("bqz,bq->bz", Vt[:, :q, :], coef)
-        ranks = np.count_nonzero(s > opts.tau, axis=1)
+        z[cols] = -np.einsum("bqz,bq->bz", Vt[:, :q, :], coef)
+    return z, (N, rank)
+
+
+_FIRST_LEVEL: dict = {}
+"""The last first-level factorisation per shape and ``tau``: ``(A, factors, N, rank)``."""
+
+
+def _factor_blocks(blocks, n: int, tau: float):
+    """Batched SVD of each block of a split first level; the block-diagonal null-space basis."""
+    factors, bases = [], []
+    rank = 0
+    for group in blocks.groups:
+        U, s, Vt = np.linalg.svd(group.levels[0][0], full_matrices=True)
+        factors.append((group.cols, group.rows[0], U, s, Vt))
+        ranks = np.count_nonzero(s > tau, axis=1)
         rank += int(ranks.sum())
         for j in range(group.size):
             bases.append((group.cols[j], Vt[j, ranks[j] :, :].T))
@@ -545,7 +582,7 @@ def _blockwise_first_level(A, b, x, opts: _Options):
     for cols, V in bases:
         N[cols, at : at + V.shape[1]] = V
         at += V.shape[1]
-    return z, (N, rank)
+    return factors, N, rank
 
 
 def _svd(M: np.ndarray):
@@ -819,6 +856,50 @@ def _level_qp(i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts: _Options)
             backend=opts.be_name,
         )
     return z, tol_used, solver
+
+
+RELAXED_ROUNDS = 4
+"""Rounds of :func:`_level_qp_relaxed` on a working set before it solves the level with every row."""
+
+
+def _level_qp_relaxed(i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts: _Options, seed=None):
+    """The level QP (8) by constraint generation: the same optimum from a few of its rows.
+
+    Most inequality rows of a level and most held rows are far from active. The QP is
+    first solved with a working set: the level's own rows that ``x_bar`` violates, the
+    held rows active at ``x_bar`` and the held rows in ``seed`` (those the closed form
+    violated). Rows outside the set that the answer violates join it and the QP is
+    solved again. An answer that satisfies every row left out is the optimum of the
+    whole QP: leaving rows out can only lower the optimal cost, and this answer attains
+    it with every row in place (an own row it satisfies has slack ``mu = 0``, costing
+    nothing). The optimum is unique (the cost is strictly convex), so it is the answer
+    of the full QP, not just one of them. After ``RELAXED_ROUNDS`` rounds, or when a
+    round fails, the full QP is solved (the reference path, :func:`_level_qp`).
+
+    Returns ``(z, hold tolerance used, solver name)``.
+    """
+    scale = np.maximum(1.0, np.abs(held_bound))
+    held_x = held_C @ x_bar
+    work_h = keep & (held_x >= held_bound - opts.hold_tolerance * scale)
+    if seed is not None:
+        work_h |= seed
+    work_c = C @ x_bar > d
+    total = int(np.count_nonzero(keep)) + C.shape[0]
+    for _ in range(RELAXED_ROUNDS):
+        if 2 * (int(np.count_nonzero(work_h)) + int(np.count_nonzero(work_c))) > total:
+            break  # most rows are in: the full QP costs about the same
+        try:
+            z, tol_used, solver = _level_qp(i, A, b, C[work_c], d[work_c], x_bar, N, held_C, held_bound, work_h, opts)
+        except SolverError:
+            break  # the full QP decides (and reports, if it fails too)
+        x_new = x_bar + N @ z
+        add_h = keep & ~work_h & (held_C @ x_new > held_bound + tol_used * scale)
+        add_c = ~work_c & (C @ x_new > d)
+        if not (add_h.any() or add_c.any()):
+            return z, tol_used, solver
+        work_h |= add_h
+        work_c |= add_c
+    return _level_qp(i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts)
 
 
 def _owner(row: int, held_rows_of, levs) -> str:

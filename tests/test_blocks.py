@@ -225,3 +225,57 @@ def test_first_level_solved_by_blocks_when_only_later_levels_couple(monkeypatch)
     assert [r.nullspace_dim for r in with_blocks.levels] == [r.nullspace_dim for r in one_svd.levels]
     ref = solve_hierarchical(levels, backend="cvxpy", fast_paths=False)
     assert level_disagreement(with_blocks, ref) <= 1e-6
+
+
+def test_sparse_rows_of_one_block_are_solved_whole():
+    """A coupled hierarchy given as scipy.sparse rows is one block: solved whole, as its dense copy."""
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(3, 60))
+    C = np.vstack([np.eye(60), -np.eye(60)])
+    dense = [Task(A=A, b=rng.normal(size=3), name="eq"), Task(C=C, d=np.full(120, 0.1), name="box")]
+    sparse = [Task(A=sp.csr_array(t.A), b=t.b, C=sp.csr_array(t.C), d=t.d, name=t.name) for t in dense]
+    assert find_blocks([t for t in sparse]) is None
+    a, b = solve_hierarchical(sparse), solve_hierarchical(dense)
+    assert a.blocks == 1
+    np.testing.assert_allclose(a.x, b.x, atol=1e-12)
+
+
+def test_a_remembered_single_block_is_searched_again_when_its_links_vanish():
+    """Same shapes as a connected hierarchy, but the rows that linked the halves are gone: two blocks."""
+    rng = np.random.default_rng(8)
+    A = rng.normal(size=(4, 60))
+    levels = [Task(A=A, b=np.ones(4), name="eq")]
+    assert find_blocks(levels) is None  # remembered as one block, with the entries that prove it
+    apart = np.zeros_like(A)
+    apart[:2, :30] = A[:2, :30]
+    apart[2:, 30:] = A[2:, 30:]
+    split = find_blocks([Task(A=apart, b=np.ones(4), name="eq")])
+    assert split is not None and split.n_blocks == 2
+
+
+def test_first_level_factors_are_reused_only_for_the_same_rows():
+    """The block-diagonal first level is factorised once per distinct matrix; a changed matrix is refactorised."""
+    import hompc.hqp as hqp
+
+    rng = np.random.default_rng(4)
+
+    def levels(A1):
+        couple = np.ones((2, 50))
+        return [Task(A=A1, b=np.arange(30.0), name="dyn"), Task(A=couple, b=np.array([1.0, 2.0]), name="couple")]
+
+    A1 = np.zeros((30, 50))
+    for j in range(5):
+        A1[6 * j : 6 * j + 6, 10 * j : 10 * j + 10] = rng.normal(size=(6, 10))
+    first = solve_hierarchical(levels(A1))
+    again = solve_hierarchical(levels(A1.copy()))
+    np.testing.assert_array_equal(first.x, again.x)
+    cached = hqp._FIRST_LEVEL[(A1.shape, 1e-6)]
+    assert not cached[2].flags.writeable  # the shared null-space basis cannot be changed in place
+    A2 = A1.copy()
+    A2[0, 0] += 1.0
+    changed = solve_hierarchical(levels(A2))
+    fresh = solve_hierarchical(levels(A2), split=False, fast_paths=False)
+    assert level_disagreement(changed, fresh) <= 1e-8
+    assert not np.allclose(changed.x, first.x)
