@@ -670,6 +670,46 @@ def split_ablation(n_robots: int = 20, horizon: int = 4, steps: int = 3, *, seed
     }
 
 
+def fast_path_ablation(scenario: str = "formation-centroid", steps: int = 100, every: int = 5) -> dict:
+    """A scenario's hierarchies solved with the fast paths and without, the same problems.
+
+    Captures every ``every``-th step of a closed loop (:func:`capture_hierarchies`) and
+    solves each hierarchy twice with quadprog: as the MPC does (closed forms, the
+    first level by blocks and its reused factors, level QPs by constraint generation)
+    and with ``fast_paths=False`` (every level's full QP of eqs. 8-12 sent to the
+    backend, the reference path).
+
+    Returns:
+        ``{"scenario", "hierarchies", "fast_ms", "reference_ms", "max_dx", "max_gap"}``:
+        median solve times, the largest entry difference of the two solutions and the
+        largest per-level residual gap (:func:`hompc.check.level_disagreement`).
+    """
+    from hompc.check import level_disagreement
+    from hompc.hqp import solve_hierarchical
+
+    mpc, states = scenario_controller(scenario)
+    captured = capture_hierarchies(mpc, states, steps, every)
+    fast_t, ref_t, dx, gaps = [], [], [], []
+    for levels, _ in captured:
+        t0 = time.perf_counter()
+        a = solve_hierarchical(levels, sigma=mpc.sigma, tau=mpc.tau)
+        t1 = time.perf_counter()
+        b = solve_hierarchical(levels, sigma=mpc.sigma, tau=mpc.tau, fast_paths=False)
+        t2 = time.perf_counter()
+        fast_t.append(t1 - t0)
+        ref_t.append(t2 - t1)
+        dx.append(float(np.max(np.abs(a.x - b.x))))
+        gaps.append(level_disagreement(a, b))
+    return {
+        "scenario": scenario,
+        "hierarchies": len(captured),
+        "fast_ms": 1e3 * float(np.median(fast_t)),
+        "reference_ms": 1e3 * float(np.median(ref_t)),
+        "max_dx": max(dx),
+        "max_gap": max(gaps),
+    }
+
+
 def _rtf_child(case: dict) -> dict:
     from hompc.sim import plant_step
 

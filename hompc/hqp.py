@@ -37,6 +37,7 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from itertools import accumulate
 
 import numpy as np
 import quadprog
@@ -222,9 +223,15 @@ class HierarchicalSolution:
 
 
 def _level_residuals(task: Task, x: np.ndarray) -> tuple[float, float, np.ndarray]:
-    r = task.A @ x - task.b
-    slack = np.maximum(task.C @ x - task.d, 0.0)
-    return math.sqrt(float(r @ r)), math.sqrt(float(slack @ slack)), slack
+    eq = viol = 0.0
+    if task.n_eq:
+        r = task.A @ x - task.b
+        eq = math.sqrt(float(r @ r))
+    slack = np.zeros(0)
+    if task.n_ineq:
+        slack = np.maximum(task.C @ x - task.d, 0.0)
+        viol = math.sqrt(float(slack @ slack))
+    return eq, viol, slack
 
 
 def solve_hierarchical(
@@ -393,7 +400,7 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
     nb = levels[0][0].shape[1]
     x = np.zeros(nb)
     N = None  # identity until the first equality level
-    off = np.cumsum([0] + [lev[2].shape[0] for lev in levels])
+    off = list(accumulate((lev[2].shape[0] for lev in levels), initial=0))
     C_all = np.vstack([lev[2] for lev in levels]) if off[-1] else np.zeros((0, nb))
     norm_all = np.sqrt(np.einsum("ij,ij->i", C_all, C_all))  # ||c|| of each row
     bound_all = np.zeros(off[-1])  # held bounds of the rows held so far
@@ -404,7 +411,7 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
     moved = False  # x changed since the held bounds were last re-read
     for i, (A, b, C, d) in enumerate(levels):
         t0 = time.perf_counter()
-        m, k, h = A.shape[0], C.shape[0], int(off[i])
+        m, k, h = A.shape[0], C.shape[0], off[i]
         held_C, held_norm = C_all[:h], norm_all[:h]
         if h and moved:
             # Re-read the held bounds from the actual solution (eq. 13); unchanged while x is.
@@ -447,7 +454,8 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
                 svd = _svd(AN)
                 U, sv, Vt = svd
                 q = sv.size
-                z = -(Vt[:q].T @ ((sv / (sv * sv + opts.sigma)) * (U[:, :q].T @ (A @ x - b))))
+                res = A @ x - b
+                z = -(Vt[:q].T @ ((sv / (sv * sv + opts.sigma)) * (U[:, :q].T @ res)))
                 if n_held:
                     step = z if N is None else N @ z
                     lim = held_bound + opts.hold_tolerance * np.maximum(1.0, np.abs(held_bound))
@@ -460,7 +468,10 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
             if z is None:
                 Nf = np.eye(nb) if N is None else N
                 if opts.fast_paths:
-                    z, tol_used, solver = _level_qp_relaxed(i, A, b, C, d, x, Nf, held_C, held_bound, keep, opts, seed)
+                    eq_only = (AN, res) if AN is not None else None
+                    z, tol_used, solver = _level_qp_relaxed(
+                        i, A, b, C, d, x, Nf, held_C, held_bound, keep, opts, seed, eq_only
+                    )
                 else:
                     z, tol_used, solver = _level_qp(i, A, b, C, d, x, Nf, held_C, held_bound, keep, opts)
             dx = z if N is None else N @ z
@@ -472,15 +483,12 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
             if n_drop:
                 row_allow[:h][~keep] += opts.drop_tolerance * held_norm[~keep] * step
             if n_held:
-                bound = held_bound[keep]
-                excess = held_C[keep] @ x_new - bound
-                allowed = (tol_used + 1e-7) * np.maximum(1.0, np.abs(bound))
-                row_allow[:h][keep] += allowed
-                worst = int(np.argmax(excess - allowed))
+                excess = held_C @ x_new - held_bound
+                allowed = np.where(keep, (tol_used + 1e-7) * np.maximum(1.0, np.abs(held_bound)), 0.0)
+                row_allow[:h] += allowed
+                worst = int(np.argmax(np.where(keep, excess - allowed, -np.inf)))
                 if excess[worst] > allowed[worst]:
-                    _priority_lost(
-                        i, int(np.flatnonzero(keep)[worst]), excess[worst], allowed[worst], held_of, cols, opts
-                    )
+                    _priority_lost(i, worst, excess[worst], allowed[worst], held_of, cols, opts)
             x = x_new
             moved = True
         if k:
@@ -862,7 +870,7 @@ RELAXED_ROUNDS = 4
 """Rounds of :func:`_level_qp_relaxed` on a working set before it solves the level with every row."""
 
 
-def _level_qp_relaxed(i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts: _Options, seed=None):
+def _level_qp_relaxed(i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts: _Options, seed=None, eq_only=None):
     """The level QP (8) by constraint generation: the same optimum from a few of its rows.
 
     Most inequality rows of a level and most held rows are far from active. The QP is
@@ -876,8 +884,13 @@ def _level_qp_relaxed(i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts: _
     of the full QP, not just one of them. After ``RELAXED_ROUNDS`` rounds, or when a
     round fails, the full QP is solved (the reference path, :func:`_level_qp`).
 
+    ``eq_only = (A N, A x_bar - b)`` for a level of equalities already multiplied out by
+    the closed form: with the quadprog backend the rounds then call quadprog on eq. (9)-(12)
+    directly (no slack block, :func:`_quadprog_eq_level`).
+
     Returns ``(z, hold tolerance used, solver name)``.
     """
+    direct = eq_only is not None and C.shape[0] == 0 and type(opts.be) is QuadprogBackend
     scale = np.maximum(1.0, np.abs(held_bound))
     held_x = held_C @ x_bar
     work_h = keep & (held_x >= held_bound - opts.hold_tolerance * scale)
@@ -888,10 +901,20 @@ def _level_qp_relaxed(i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts: _
     for _ in range(RELAXED_ROUNDS):
         if 2 * (int(np.count_nonzero(work_h)) + int(np.count_nonzero(work_c))) > total:
             break  # most rows are in: the full QP costs about the same
-        try:
-            z, tol_used, solver = _level_qp(i, A, b, C[work_c], d[work_c], x_bar, N, held_C, held_bound, work_h, opts)
-        except SolverError:
-            break  # the full QP decides (and reports, if it fails too)
+        if direct:
+            tol_used, solver = opts.hold_tolerance, "quadprog"
+            z = _quadprog_eq_level(
+                *eq_only, N, held_C[work_h], held_bound[work_h] + tol_used * scale[work_h], held_x[work_h], opts.sigma
+            )
+            if z is None:
+                break  # quadprog refused: the full QP decides, with its retry ladder
+        else:
+            try:
+                z, tol_used, solver = _level_qp(
+                    i, A, b, C[work_c], d[work_c], x_bar, N, held_C, held_bound, work_h, opts
+                )
+            except SolverError:
+                break  # the full QP decides (and reports, if it fails too)
         x_new = x_bar + N @ z
         add_h = keep & ~work_h & (held_C @ x_new > held_bound + tol_used * scale)
         add_c = ~work_c & (C @ x_new > d)
@@ -900,6 +923,24 @@ def _level_qp_relaxed(i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts: _
         work_h |= add_h
         work_c |= add_c
     return _level_qp(i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts)
+
+
+def _quadprog_eq_level(AN, res, N, W, lim, Wx, sigma: float):
+    """quadprog on the QP (8) of an equality level: eqs. (9)-(12) without the slack block.
+
+    ``min 1/2 ||AN z + res||^2 + sigma/2 ||z||^2`` s.t. ``W (x_bar + N z) <= lim``, with
+    ``Wx = W x_bar``. Returns ``z``, or ``None`` when quadprog rejects the problem.
+    """
+    Q = AN.T @ AN
+    Q.flat[:: Q.shape[0] + 1] += sigma
+    p = AN.T @ res
+    try:
+        if W.shape[0] == 0:
+            return quadprog.solve_qp(Q, -p)[0]
+        G = W @ N
+        return quadprog.solve_qp(Q, -p, np.ascontiguousarray(-G.T), Wx - lim, 0)[0]
+    except ValueError:
+        return None
 
 
 def _owner(row: int, held_rows_of, levs) -> str:

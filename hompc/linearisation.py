@@ -265,6 +265,8 @@ def _linearise(model: RobotModel, kind: str, states: np.ndarray, inputs: np.ndar
     m, nc, nu = inputs.shape
     ns = model.n_states
     fns = model.functions
+    if fns.affine:
+        return _affine(fns, kind, states, inputs, float(dt))
     per_model = _PACKED.get(fns)
     if per_model is None:
         per_model = _PACKED[fns] = {}
@@ -287,6 +289,37 @@ def _linearise(model: RobotModel, kind: str, states: np.ndarray, inputs: np.ndar
         pieces.append(flat[start : start + rows * cols].reshape(cols, rows).T)
         start += rows * cols
     return model._unpack(pieces, m, nc)
+
+
+def _affine(fns, kind: str, states: np.ndarray, inputs: np.ndarray, dt: float) -> dict:
+    """The arrays of ``model._unpack`` for affine dynamics, from its constant Jacobians (numpy).
+
+    ``s_next = A s + B u + c`` and ``v = V_s s + V_u u + v0`` hold exactly for every ``(s, u)``
+    (the Jacobians do not depend on them), so this is the CasADi evaluation in other words.
+    """
+    c, A, B, v0, Vs, Vu = fns.affine_terms(dt)
+    m, nc, _ = inputs.shape
+    if kind == "rollout":
+        S = np.empty((m, nc + 1, fns.ns))
+        S[:, 0] = states
+        for k in range(nc):
+            S[:, k + 1] = S[:, k] @ A.T + inputs[:, k] @ B.T + c
+        nxt = S[:, 1:].copy()
+    else:
+        S = states.copy()
+        nxt = S[:, :nc] @ A.T + inputs @ B.T + c
+    cur = S[:, :nc]
+    nv = v0.size
+    # the constant Jacobians as read-only broadcast views (no copy per robot and step)
+    return {
+        "states": S,
+        "next_states": nxt,
+        "A": np.broadcast_to(A, (m, nc, *A.shape)),
+        "B": np.broadcast_to(B, (m, nc, *B.shape)),
+        "velocity": cur @ Vs.T + inputs @ Vu.T + v0 if nv else np.zeros((m, nc, 0)),
+        "velocity_ds": np.broadcast_to(Vs, (m, nc, *Vs.shape)),
+        "velocity_du": np.broadcast_to(Vu, (m, nc, *Vu.shape)),
+    }
 
 
 def check_states(layout: Layout, states) -> list[np.ndarray]:

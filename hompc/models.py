@@ -75,6 +75,23 @@ class _ModelFunctions:
             ["s_next", "A", "B", "v", "v_s", "v_u"],
         )
         self._cache: dict[tuple, ca.Function] = {}
+        # Affine dynamics (e.g. the omnidirectional robot): the Jacobians do not depend on
+        # (s, u), so the rollout and its linearisation are a few matrix products in numpy.
+        su = ca.vertcat(s, u)
+        self.affine = not ca.depends_on(ca.jacobian(ca.vertcat(s_next, vel), su), su)
+        self._affine_terms: dict[float, tuple[np.ndarray, ...]] = {}
+
+    def affine_terms(self, dt: float) -> tuple[np.ndarray, ...]:
+        """For affine dynamics: ``(c, A, B, v0, V_s, V_u)`` with ``s_next = A s + B u + c`` and
+        ``v = V_s s + V_u u + v0`` at this ``dt`` (the linearisation at ``s = 0, u = 0``)."""
+        terms = self._affine_terms.get(dt)
+        if terms is None:
+            outs = self.linearise(np.zeros(self.ns), np.zeros(self.nu), dt)
+            terms = tuple(np.array(o, dtype=float) for o in outs)
+            c, A, B, v0, Vs, Vu = terms
+            terms = (c.reshape(-1), A, B, v0.reshape(-1), Vs.reshape(-1, self.ns), Vu.reshape(-1, self.nu))
+            self._affine_terms[dt] = terms
+        return terms
 
     def along(self, horizon: int, count: int) -> ca.Function:
         """(S (ns, nc+1), U (nu, nc), dt) -> per-step linearisation, mapped over ``count`` robots."""

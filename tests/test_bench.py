@@ -11,6 +11,7 @@ from hompc.bench import (
     bench_rtf,
     bench_solvers,
     bench_table2,
+    fast_path_ablation,
     format_rtf,
     format_solvers,
     format_table2,
@@ -85,3 +86,11 @@ def test_bench_command_prints_a_table_and_writes_json(tmp_path, capsys):
     assert "RTF" in text and "wrote" in text
     (rec,) = json.loads(out.read_text())
     assert {"n_r", "n_c", "rtf", "peak_rss_mb"} <= set(rec)
+
+
+def test_fast_path_ablation_solves_the_same_problems_both_ways():
+    """The MPC's fast paths and the reference path (every level's full QP) give the same solutions."""
+    out = fast_path_ablation("formation-centroid", steps=30, every=10)
+    assert out["hierarchies"] == 3
+    assert out["max_dx"] < 1e-9 and out["max_gap"] < 1e-9
+    assert out["fast_ms"] > 0 and out["reference_ms"] > 0

@@ -187,3 +187,38 @@ def test_bad_models_raise_clear_errors(make, message):
     """A malformed model definition raises TaskError naming the problem."""
     with pytest.raises(TaskError, match=message):
         make()
+
+
+def _affine_models():
+    s, u = ca.SX.sym("s", 4), ca.SX.sym("u", 2)
+    drag = ca.Function("drag", [s, u], [ca.vertcat(s[2], s[3], u[0] - 0.1 * s[2], u[1] + 0.3)])
+    return {
+        "omnidirectional": Omnidirectional(),
+        "double integrator, drag, mid-point": RobotModel(drag, name="drag", discretisation="midpoint"),
+        "no position": RobotModel(drag, name="blind", position=None),
+    }
+
+
+@pytest.mark.parametrize("name", list(_affine_models()))
+@pytest.mark.parametrize("kind", ["rollout", "along"])
+def test_affine_models_are_linearised_in_numpy_as_casadi_would(name, kind):
+    """Affine dynamics are detected; the numpy rollout and linearisation equal the CasADi evaluation."""
+    from hompc.linearisation import _linearise
+
+    model = _affine_models()[name]
+    fns = model.functions
+    assert fns.affine and not Unicycle().functions.affine
+    rng = np.random.default_rng(7)
+    m, nc, ns = 3, 5, model.n_states
+    states = rng.normal(size=(m, ns) if kind == "rollout" else (m, nc + 1, ns))
+    U = rng.normal(size=(m, nc, model.n_inputs))
+    fast = _linearise(model, kind, states, U, DT)
+    fns.affine = False
+    try:
+        ref = _linearise(model, kind, states, U, DT)
+    finally:
+        fns.affine = True
+    assert fast.keys() == ref.keys()
+    for key in ref:
+        assert fast[key].shape == ref[key].shape, key
+        np.testing.assert_allclose(fast[key], ref[key], rtol=0, atol=1e-14, err_msg=key)

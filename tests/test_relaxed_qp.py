@@ -19,7 +19,9 @@ def _full_qp_only(monkeypatch):
     monkeypatch.setattr(
         hqp,
         "_level_qp_relaxed",
-        lambda i, A, b, C, d, x, N, hc, hb, keep, opts, seed=None: full(i, A, b, C, d, x, N, hc, hb, keep, opts),
+        lambda i, A, b, C, d, x, N, hc, hb, keep, opts, seed=None, eq_only=None: full(
+            i, A, b, C, d, x, N, hc, hb, keep, opts
+        ),
     )
 
 
@@ -45,27 +47,41 @@ def test_relaxed_level_qp_equals_the_full_qp(seed, monkeypatch):
     np.testing.assert_allclose(relaxed.x, whole.x, atol=1e-9)
 
 
-def test_rows_the_first_answer_violates_join_the_working_set(monkeypatch):
-    """x_0 <= 0.3 is seeded (the closed form breaks it); x_1 - x_0 <= 1 is not, but the first answer breaks it."""
-    n = 12
+def _capped_goal(n=12):
     far = Task(C=np.vstack([np.eye(n), -np.eye(n)]), d=np.full(2 * n, 10.0), name="far box")  # never active
     cap = np.zeros((2, n))
     cap[0, 0] = 1.0
     cap[1, [0, 1]] = [-1.0, 1.0]
     caps = Task(C=cap, d=np.array([0.3, 1.0]), name="caps")
     goal = Task(A=np.r_[1.0, 1.0, np.zeros(n - 2)][None], b=np.array([5.0]), name="goal")
-    levels = [far, caps, goal]
+    return [far, caps, goal]
+
+
+@pytest.mark.parametrize("backend", ["quadprog", "cvxpy"])
+def test_rows_the_first_answer_violates_join_the_working_set(backend, monkeypatch):
+    """x_0 <= 0.3 is seeded (the closed form breaks it); x_1 - x_0 <= 1 is not, but the first answer breaks it.
+
+    quadprog answers the rounds of an equality level directly (``_quadprog_eq_level``),
+    other backends through the general level QP (``_level_qp``): both paths are watched.
+    """
+    levels = _capped_goal()
     rounds = []
-    full = hqp._level_qp
+    general, direct = hqp._level_qp, hqp._quadprog_eq_level
 
-    def spy(i, A, b, C, d, x, N, held_C, held_bound, keep, opts):
+    def spy_general(i, A, b, C, d, x, N, held_C, held_bound, keep, opts):
         if i == 2:
-            rounds.append(np.flatnonzero(keep).tolist())
-        return full(i, A, b, C, d, x, N, held_C, held_bound, keep, opts)
+            rounds.append(held_C[keep].tolist())
+        return general(i, A, b, C, d, x, N, held_C, held_bound, keep, opts)
 
-    monkeypatch.setattr(hqp, "_level_qp", spy)
-    sol = solve_hierarchical(levels)
-    assert rounds == [[2 * n], [2 * n, 2 * n + 1]]  # the x_0 cap first, then the cap on x_1 - x_0
+    def spy_direct(AN, res, N, W, lim, Wx, sigma):
+        rounds.append(W.tolist())
+        return direct(AN, res, N, W, lim, Wx, sigma)
+
+    monkeypatch.setattr(hqp, "_level_qp", spy_general)
+    monkeypatch.setattr(hqp, "_quadprog_eq_level", spy_direct)
+    sol = solve_hierarchical(levels, backend=backend)
+    cap = levels[1].C.tolist()
+    assert rounds == [[cap[0]], cap]  # the x_0 cap first, then also the cap on x_1 - x_0
     np.testing.assert_allclose(sol.x[:2], [0.3, 1.3], atol=1e-6)
     ref = solve_hierarchical(levels, backend="cvxpy", fast_paths=False)
     assert level_disagreement(sol, ref) <= 1e-6
@@ -84,6 +100,7 @@ def test_a_working_set_with_most_rows_solves_the_full_qp(monkeypatch):
         return full(i, A, b, C, d, x, N, held_C, held_bound, keep, opts)
 
     monkeypatch.setattr(hqp, "_level_qp", spy)
+    monkeypatch.setattr(hqp, "_quadprog_eq_level", None)  # never called here
     sol = solve_hierarchical([box, goal])
     assert calls == [n]
     np.testing.assert_allclose(sol.x, 0.1, atol=1e-6)
@@ -105,6 +122,7 @@ def test_a_failed_round_falls_back_to_the_full_qp(monkeypatch):
         return full(i, A, b, C, d, x, N, held_C, held_bound, keep, opts)
 
     monkeypatch.setattr(hqp, "_level_qp", flaky)
+    monkeypatch.setattr(hqp, "_quadprog_eq_level", lambda *args: None)  # quadprog "refuses" every round
     sol = solve_hierarchical(levels)
     assert False in seen  # some round ran on a working set and failed
     np.testing.assert_allclose(sol.x, expected.x, atol=1e-9)
