@@ -10,7 +10,10 @@ with ``--json OUT``, writing a list of plain records:
   to the QP data: nominal rollout, linearisation, every task's rows) and
   :attr:`~hompc.mpc.StepResult.solve_time` (the hierarchy or the weighted QP).
   This is the honest split: the authors' "setup" timer left out building the task
-  matrices. Medians over ``--repeats`` runs; the paper's values, the authors'
+  matrices. ``step_median_ms`` is the median of
+  :attr:`~hompc.mpc.StepResult.step_time`, the whole step from the measured state
+  to the applied input (setup, solve, and the plan read from the solution).
+  Medians over ``--repeats`` runs; the paper's values, the authors'
   implementation and the issue's targets are printed beside them.
 * ``rtf``: Fig. 7 extended. Coverage (V-B1) with omnidirectional robots in
   ``[-20, 20]^2``, MPC at 20 Hz; for each cell ``(n_r, n_c)`` a closed loop of
@@ -383,7 +386,7 @@ def _table2_child(case: dict) -> dict:
     res = scenarios.run(case["scenario"], method=case["method"], **case.get("options", {}))
     wall = time.perf_counter() - t0
     timing = res.timing
-    step = np.asarray(res.sim.setup_time) + np.asarray(res.sim.solve_time)
+    step = np.asarray(res.sim.step_time)  # measured state to applied input, the whole step
     return {
         "scenario": case["scenario"],
         "method": case["method"],
@@ -533,7 +536,9 @@ def format_table2(records: Sequence[dict]) -> str:
     ]
     note = (
         "times in s for the whole run (medians of repeats); setup = measured state -> QP matrices "
-        "(the paper's setup left out the task matrices); h/w = hierarchical / weighted in the same run"
+        "(the paper's setup left out the task matrices); step = one whole MPC step, measured state -> "
+        "applied input (setup, solve and reading the input from the solution); "
+        "h/w = hierarchical / weighted in the same run"
     )
     return tabulate(rows, head, tablefmt="simple", disable_numparse=True) + "\n" + note
 

@@ -223,6 +223,7 @@ class HierarchicalSolution:
 
 
 def _level_residuals(task: Task, x: np.ndarray) -> tuple[float, float, np.ndarray]:
+    """``||A x - b||``, ``||max(C x - d, 0)||`` and that slack, from the task's own rows."""
     eq = viol = 0.0
     if task.n_eq:
         r = task.A @ x - task.b
@@ -395,7 +396,8 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
     The same steps as the batched :func:`_run`, written for a single problem
     (fewer array operations per level, which is what small problems pay for).
     The inequality rows of all levels are stacked once; the rows held at level
-    ``i`` are the first ``off[i]`` of them (eq. 13 holds levels in order).
+    ``i`` are the first ``off[i]`` of them (eq. 13 holds levels in order), and
+    their values ``C x`` are computed once per new ``x``.
     """
     nb = levels[0][0].shape[1]
     x = np.zeros(nb)
@@ -403,21 +405,16 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
     off = list(accumulate((lev[2].shape[0] for lev in levels), initial=0))
     C_all = np.vstack([lev[2] for lev in levels]) if off[-1] else np.zeros((0, nb))
     norm_all = np.sqrt(np.einsum("ij,ij->i", C_all, C_all))  # ||c|| of each row
+    Cx_all = np.zeros(off[-1])  # C x at the current x (x = 0)
     bound_all = np.zeros(off[-1])  # held bounds of the rows held so far
     row_allow = np.zeros(off[-1])
     held_of: list[tuple[int, int, int]] = []
     eq_held: list[int] = []
     eq_allow = np.zeros(len(levels))
-    moved = False  # x changed since the held bounds were last re-read
     for i, (A, b, C, d) in enumerate(levels):
         t0 = time.perf_counter()
         m, k, h = A.shape[0], C.shape[0], off[i]
-        held_C, held_norm = C_all[:h], norm_all[:h]
-        if h and moved:
-            # Re-read the held bounds from the actual solution (eq. 13); unchanged while x is.
-            bound_all[:h] = np.maximum(bound_all[:h], held_C @ x)
-            moved = False
-        held_bound = bound_all[:h]
+        held_C, held_norm, held_bound = C_all[:h], norm_all[:h], bound_all[:h]
         nz = nb if N is None else N.shape[1]
         svd = None
         AN = None
@@ -427,8 +424,7 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
         pieces = None
         # A level of inequalities that x_bar already satisfies has the unique optimum
         # x_p = 0, mu_p = 0 (its cost sigma/2 ||x_p||^2 + 1/2 ||mu_p||^2 is zero there): no QP.
-        Cx = C @ x if k else None
-        needs = nz > 0 and (m > 0 or (k > 0 and bool(np.any(Cx > d))))
+        needs = nz > 0 and (m > 0 or (k > 0 and bool(np.any(Cx_all[h : h + k] > d))))
         if needs:
             keep = np.ones(h, dtype=bool)
             if h:
@@ -438,6 +434,7 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
             n_drop = h - n_held
             tol_used = opts.hold_tolerance
             z = None
+            Cx_new = None  # C x_new, when already known
             pieces = None
             seed = None  # held rows the closed form violated: where the relaxed QP starts
             if opts.fast_paths and k == 0 and N is None and h == 0 and m >= BLOCKWISE_MIN_ROWS:
@@ -457,11 +454,11 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
                 res = A @ x - b
                 z = -(Vt[:q].T @ ((sv / (sv * sv + opts.sigma)) * (U[:, :q].T @ res)))
                 if n_held:
-                    step = z if N is None else N @ z
+                    Cx_new = C_all @ (x + (z if N is None else N @ z))
                     lim = held_bound + opts.hold_tolerance * np.maximum(1.0, np.abs(held_bound))
-                    over = keep & (held_C @ (x + step) > lim)
+                    over = keep & (Cx_new[:h] > lim)
                     if over.any():
-                        z = None
+                        z = Cx_new = None
                         seed = over
                 if z is not None:
                     solver = "closed form"
@@ -470,12 +467,14 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
                 if opts.fast_paths:
                     eq_only = (AN, res) if AN is not None else None
                     z, tol_used, solver = _level_qp_relaxed(
-                        i, A, b, C, d, x, Nf, held_C, held_bound, keep, opts, seed, eq_only
+                        i, A, b, C, d, x, Nf, held_C, held_bound, keep, opts, seed, eq_only, Cx_all[:h]
                     )
                 else:
                     z, tol_used, solver = _level_qp(i, A, b, C, d, x, Nf, held_C, held_bound, keep, opts)
             dx = z if N is None else N @ z
             x_new = x + dx
+            if Cx_new is None:
+                Cx_new = C_all @ x_new
             step = math.sqrt(float(dx @ dx))
             # What this step may cost the higher levels (see LevelReport.drift_bound):
             for j in eq_held:
@@ -483,17 +482,19 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
             if n_drop:
                 row_allow[:h][~keep] += opts.drop_tolerance * held_norm[~keep] * step
             if n_held:
-                excess = held_C @ x_new - held_bound
+                excess = Cx_new[:h] - held_bound
                 allowed = np.where(keep, (tol_used + 1e-7) * np.maximum(1.0, np.abs(held_bound)), 0.0)
                 row_allow[:h] += allowed
                 worst = int(np.argmax(np.where(keep, excess - allowed, -np.inf)))
                 if excess[worst] > allowed[worst]:
                     _priority_lost(i, worst, excess[worst], allowed[worst], held_of, cols, opts)
-            x = x_new
-            moved = True
+            x, Cx_all = x_new, Cx_new
+            if h:
+                # Re-read the held bounds from the actual solution (eq. 13).
+                np.maximum(held_bound, Cx_all[:h], out=held_bound)
         if k:
-            # hold this level (eq. 13); the rows held before are re-read at the next level
-            bound_all[h : h + k] = np.maximum(d, C @ x if moved else Cx)
+            # hold this level (eq. 13)
+            bound_all[h : h + k] = np.maximum(d, Cx_all[h : h + k])
             held_of.append((i, h, h + k))
         rank = 0
         if m and nz > 0 and needs and pieces is not None:
@@ -870,7 +871,9 @@ RELAXED_ROUNDS = 4
 """Rounds of :func:`_level_qp_relaxed` on a working set before it solves the level with every row."""
 
 
-def _level_qp_relaxed(i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts: _Options, seed=None, eq_only=None):
+def _level_qp_relaxed(
+    i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts: _Options, seed=None, eq_only=None, held_x=None
+):
     """The level QP (8) by constraint generation: the same optimum from a few of its rows.
 
     Most inequality rows of a level and most held rows are far from active. The QP is
@@ -884,15 +887,17 @@ def _level_qp_relaxed(i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts: _
     of the full QP, not just one of them. After ``RELAXED_ROUNDS`` rounds, or when a
     round fails, the full QP is solved (the reference path, :func:`_level_qp`).
 
-    ``eq_only = (A N, A x_bar - b)`` for a level of equalities already multiplied out by
-    the closed form: with the quadprog backend the rounds then call quadprog on eq. (9)-(12)
-    directly (no slack block, :func:`_quadprog_eq_level`).
+    ``held_x`` is ``held_C x_bar`` when the caller has it. ``eq_only = (A N, A x_bar - b)``
+    for a level of equalities already multiplied out by the closed form: with the quadprog
+    backend the rounds then call quadprog on eqs. (9)-(12) directly (no slack block,
+    :func:`_quadprog_eq_level`).
 
     Returns ``(z, hold tolerance used, solver name)``.
     """
     direct = eq_only is not None and C.shape[0] == 0 and type(opts.be) is QuadprogBackend
     scale = np.maximum(1.0, np.abs(held_bound))
-    held_x = held_C @ x_bar
+    if held_x is None:
+        held_x = held_C @ x_bar
     work_h = keep & (held_x >= held_bound - opts.hold_tolerance * scale)
     if seed is not None:
         work_h |= seed

@@ -103,6 +103,14 @@ class Layout:
         nu = self._common(self.n_inputs, robots, "input")
         return self.input_start[robots][:, None, None] + np.arange(self.horizon * nu).reshape(self.horizon, nu)[None]
 
+    def group_columns(self, g: int) -> tuple[np.ndarray, np.ndarray]:
+        """State and input columns of group ``g`` (:attr:`groups`): (m, nc, ns) and (m, nc, nu), cached."""
+        cache = self.__dict__.setdefault("_group_columns", {})
+        if g not in cache:
+            robots = self.groups[g].robots
+            cache[g] = (self.state_columns(robots), self.input_columns(robots))
+        return cache[g]
+
     def state_column(self, robot: int, step: int, component: int) -> int:
         """Column of component ``component`` of ``s~_{robot,step}``, ``1 <= step <= nc``."""
         if not 1 <= step <= self.horizon:

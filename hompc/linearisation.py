@@ -217,13 +217,15 @@ class LinearisationPoint:
         lay = self.layout
         if x.shape != (lay.n,):
             raise TaskError(f"solution has shape {x.shape}, the layout needs ({lay.n},)")
-        states, inputs = [], []
-        for i in range(lay.n_robots):
-            s = self.states(i).copy()
-            s[1:] += x[lay.state_columns(i)[0]]
-            u = self.inputs(i) + x[lay.input_columns(i)[0]]
-            states.append(s)
-            inputs.append(u)
+        states: list = [None] * lay.n_robots
+        inputs: list = [None] * lay.n_robots
+        for g, (group, gp) in enumerate(zip(lay.groups, self.groups)):
+            s_cols, u_cols = lay.group_columns(g)
+            S = gp.states.copy()
+            S[:, 1:] += x[s_cols]
+            U = gp.inputs + x[u_cols]
+            for a, i in enumerate(group.robots.tolist()):
+                states[i], inputs[i] = S[a], U[a]
         return Plan(states, inputs)
 
 

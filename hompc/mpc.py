@@ -41,7 +41,7 @@ import numpy as np
 from hompc.errors import TaskError
 from hompc.hqp import HierarchicalSolution, WeightedSolution, solve_hierarchical, solve_weighted
 from hompc.layout import Layout
-from hompc.linearisation import LinearisationPoint, Plan, check_states
+from hompc.linearisation import LinearisationPoint, Plan
 from hompc.models import RobotModel
 from hompc.task import Level
 from hompc.tasks.base import FleetTask
@@ -179,6 +179,8 @@ class StepResult:
         setup_time: seconds from the measured state to the QP data (nominal
             rollout, linearisation, all task rows).
         solve_time: seconds in the solver (hierarchy or weighted QP).
+        step_time: seconds of the whole step, from the measured state to the input to
+            apply (setup, solve, and reading the plan and the input from the solution).
         x: the optimisation vector (15).
         solution: the solver's report.
         point: the linearisation point.
@@ -193,6 +195,7 @@ class StepResult:
     ineq_violation: np.ndarray
     setup_time: float
     solve_time: float
+    step_time: float
     x: np.ndarray = field(repr=False)
     solution: HierarchicalSolution | WeightedSolution = field(repr=False)
     point: LinearisationPoint = field(repr=False)
@@ -385,8 +388,7 @@ class HOMPC:
             SolverError: a level's QP failed (message names the level and tasks).
         """
         t0 = _time.perf_counter()
-        states = check_states(self.layout, states)
-        point = self.linearise(states, time)
+        point = self.linearise(states, time)  # validates the states (check_states)
         levels, weights = self.build(point)
         t1 = _time.perf_counter()
         solution = self.solve(levels, weights)
@@ -401,6 +403,7 @@ class HOMPC:
         inputs = [u[0].copy() for u in plan.inputs]
         self._nominal_inputs = [np.concatenate([u[1:], u[-1:]], axis=0) for u in plan.inputs]
         self.last_inputs = [u.copy() for u in inputs]
+        t3 = _time.perf_counter()
         result = StepResult(
             time=float(time),
             inputs=inputs,
@@ -411,6 +414,7 @@ class HOMPC:
             ineq_violation=ineq,
             setup_time=t1 - t0,
             solve_time=t2 - t1,
+            step_time=t3 - t0,
             x=solution.x,
             solution=solution,
             point=point,

@@ -254,6 +254,8 @@ class SimulationResult:
         events: what happened (priority changes, battery...).
         setup_time: (T,) seconds from measured state to QP data.
         solve_time: (T,) seconds in the solver.
+        step_time: (T,) seconds of the whole step, measured state to applied input
+            (setup, solve, and the plan and input read from the solution).
         signals: extra time series from events, e.g. ``"battery"`` (T+1, n_r).
         position_indices: per robot, the state indices of its position (or ``None``).
         state_names: per robot, the names of its state components.
@@ -272,6 +274,7 @@ class SimulationResult:
     events: list[EventRecord]
     setup_time: np.ndarray = field(repr=False)
     solve_time: np.ndarray = field(repr=False)
+    step_time: np.ndarray = field(default=None, repr=False)
     signals: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
     position_indices: list[tuple[int, int] | None] = field(default_factory=list, repr=False)
     state_names: list[tuple[str, ...]] = field(default_factory=list, repr=False)
@@ -374,6 +377,7 @@ def simulate(
     names, eqs, ineqs, records = [], [], [], []
     setup = np.empty(n_steps)
     solve = np.empty(n_steps)
+    whole = np.empty(n_steps)
     bar = tqdm(total=n_steps, disable=not progress, delay=2.0, desc="HO-MPC", unit="step", leave=False)
     try:
         for k in range(n_steps):
@@ -393,7 +397,7 @@ def simulate(
             names.append(res.level_names)
             eqs.append(res.eq_residual)
             ineqs.append(res.ineq_violation)
-            setup[k], solve[k] = res.setup_time, res.solve_time
+            setup[k], solve[k], whole[k] = res.setup_time, res.solve_time, res.step_time
             bar.update()
     finally:
         bar.close()
@@ -414,6 +418,7 @@ def simulate(
         events=records,
         setup_time=setup,
         solve_time=solve,
+        step_time=whole,
         signals=signals,
         position_indices=[m.position for m in mpc.fleet],
         state_names=[m.state_names for m in mpc.fleet],

@@ -14,6 +14,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from hompc import Task, solve_hierarchical
+from hompc.backends.cvxpy_backend import INTERIOR_POINT
 from hompc.blocks import find_blocks
 from hompc.check import level_disagreement, sigma_limit, solution_scale
 from hompc.errors import SolverError, TaskError
@@ -82,7 +83,9 @@ def test_split_equals_each_block_alone_and_the_whole(spec, copies, others, seed)
             ref = solve_hierarchical(tasks, backend="cvxpy", fast_paths=False, split=False)
         except SolverError:
             return
-    if any("CLARABEL" in r.solver for r in ref.levels) or any("inaccurate" in str(w.message) for w in caught):
+    if any(ipm in r.solver for ipm in INTERIOR_POINT for r in ref.levels) or any(
+        "inaccurate" in str(w.message) for w in caught
+    ):
         return
     gap = level_disagreement(split, ref)
     assert gap <= 1e-6, f"split and cvxpy differ by {gap:.3g}"

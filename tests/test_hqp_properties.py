@@ -10,6 +10,7 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from hompc import solve_hierarchical
+from hompc.backends.cvxpy_backend import INTERIOR_POINT
 from hompc.check import compare_levels, level_disagreement, sigma_limit, solution_scale, solve_lexicographic
 from hompc.random_tasks import KINDS, Spec, build
 
@@ -31,7 +32,7 @@ def test_backends_agree_on_every_level(spec):
     gap = level_disagreement(a, b)
     # Active-set answers agree to round-off; a level that needed the interior-point
     # fallback (see hompc.backends.cvxpy_backend) is accurate to about 1e-5 only.
-    used_ipm = any(r.solver == "CLARABEL" for r in b.levels)
+    used_ipm = any(r.solver in INTERIOR_POINT for r in b.levels)
     tol = 1e-4 if used_ipm else 1e-6
     assert gap <= tol, f"backends disagree by {gap:.3g} (relative) on {spec}; solvers {[r.solver for r in b.levels]}"
 
@@ -42,7 +43,7 @@ def test_fast_paths_keep_every_level_optimum(spec, backend):
     tasks = build(spec)
     fast = solve_hierarchical(tasks, backend=backend)
     slow = solve_hierarchical(tasks, backend="cvxpy", fast_paths=False)
-    used_ipm = any(r.solver == "CLARABEL" for r in fast.levels + slow.levels)
+    used_ipm = any(r.solver in INTERIOR_POINT for r in fast.levels + slow.levels)
     gap = level_disagreement(fast, slow)
     assert gap <= (1e-4 if used_ipm else 1e-6), f"fast paths change the optimum by {gap:.3g} on {spec}"
 
@@ -75,8 +76,14 @@ def test_appending_levels_leaves_the_prefix_as_it_was(spec, cut):
     head = solve_hierarchical(tasks[:cut])
     for h, f in zip(head.levels, full.levels):
         np.testing.assert_allclose(h.x_global, f.x_global, rtol=0, atol=0)
-        assert f.eq_residual - h.eq_residual <= f.drift_bound + 1e-12 * solution_scale(full)
-        assert f.ineq_violation - h.ineq_violation <= f.drift_bound + 1e-12 * solution_scale(full)
+        # The guarantee is against the level's own (at-level) residual. Levels inside the prefix
+        # may improve a higher level a little below it (its regularised optimum stops O(sigma)
+        # short), and the extra levels may take that improvement back, up to the held bound:
+        # allowed, so it is added to the bound (found by the explore profile, seed 3779).
+        gain_eq = max(0.0, h.eq_residual_at_level - h.eq_residual)
+        gain_ineq = max(0.0, h.ineq_violation_at_level - h.ineq_violation)
+        assert f.eq_residual - h.eq_residual <= f.drift_bound + gain_eq + 1e-12 * solution_scale(full)
+        assert f.ineq_violation - h.ineq_violation <= f.drift_bound + gain_ineq + 1e-12 * solution_scale(full)
 
 
 @given(specs)

@@ -48,6 +48,11 @@ def test_applied_input_is_the_first_input_of_the_plan():
         np.testing.assert_allclose(res.plan.states[i][0], states[i])
         lay = mpc.layout
         np.testing.assert_allclose(res.plan.inputs[i], res.nominal.inputs[i] + res.x[lay.input_columns(i)[0]])
+        np.testing.assert_array_equal(
+            res.plan.states[i][1:], res.nominal.states[i][1:] + res.x[lay.state_columns(i)[0]]
+        )
+    # the step's time covers its parts: setup, solve, and reading the plan from the solution
+    assert res.step_time >= res.setup_time + res.solve_time > 0
 
 
 def test_plan_states_follow_the_linearised_dynamics_and_nearly_the_nonlinear_ones():

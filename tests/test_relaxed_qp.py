@@ -19,9 +19,7 @@ def _full_qp_only(monkeypatch):
     monkeypatch.setattr(
         hqp,
         "_level_qp_relaxed",
-        lambda i, A, b, C, d, x, N, hc, hb, keep, opts, seed=None, eq_only=None: full(
-            i, A, b, C, d, x, N, hc, hb, keep, opts
-        ),
+        lambda i, A, b, C, d, x, N, hc, hb, keep, opts, *extra: full(i, A, b, C, d, x, N, hc, hb, keep, opts),
     )
 
 

@@ -17,11 +17,14 @@ Solvers. cvxpy hands the QP to a chain of solvers, first to last, and keeps
 the first answer that has an optimal status *and* satisfies the constraints
 to 1e-9 (relative): DAQP (dual active set, exact up to round-off) with tight
 tolerances, DAQP with its default tolerances, then Clarabel (interior point)
-with tight tolerances (if no answer is that feasible, the most feasible one
-within 1e-7 is taken, the margin the solver layer allows). DAQP can cycle on the degenerate sets of held rows
+with tight tolerances, then PIQP (interior point) with tight tolerances (if no
+answer is that feasible, the most feasible one within 1e-7 is taken, the margin
+the solver layer allows). DAQP can cycle on the degenerate sets of held rows
 that contradictory levels leave behind; Clarabel then answers, agreeing with
 the active-set solvers to about 1e-5 relative on these problems (the cost is
-nearly flat in the directions only ``sigma`` regularises). The solver that
+nearly flat in the directions only ``sigma`` regularises). On a few of them
+DAQP reports the level infeasible and Clarabel ends "inaccurate"; PIQP answers
+those. The solver that
 answered is ``last_solver`` and goes into each
 :class:`~hompc.hqp.LevelReport`. If every solver fails, :class:`QPFailure`
 (or :class:`QPInfeasible`, if the first solver called the QP infeasible) is
@@ -43,7 +46,11 @@ DEFAULT_CHAIN: tuple[tuple[str, dict], ...] = (
     ("DAQP", dict(primal_tol=1e-10, dual_tol=1e-12)),
     ("DAQP", {}),
     ("CLARABEL", dict(tol_gap_abs=1e-10, tol_gap_rel=1e-10, tol_feas=1e-10, max_iter=500)),
+    ("PIQP", dict(eps_abs=1e-10, eps_rel=1e-10)),
 )
+
+#: The interior-point solvers of the chain: their answers are accurate to about 1e-5 only.
+INTERIOR_POINT = ("CLARABEL", "PIQP")
 
 #: An answer this feasible (relative) is taken at once.
 ACCEPT_TOL = 1e-9
@@ -81,7 +88,7 @@ class CvxpyBackend:
     """
 
     name = "cvxpy"
-    capabilities = "cvxpy model of eq. (8); DAQP then Clarabel; readable, slower"
+    capabilities = "cvxpy model of eq. (8); DAQP, then Clarabel and PIQP; readable, slower"
 
     def __init__(self, chain=DEFAULT_CHAIN) -> None:
         self.chain = tuple(chain)
