@@ -126,7 +126,7 @@ def _connected(tasks, witness) -> bool:
     for q, idx in witness.items():
         t = tasks[q // 2]
         M = t.A if q % 2 == 0 else t.C
-        if not np.all(M.reshape(-1)[idx]):
+        if not M.reshape(-1)[idx].all():
             return False
     return True
 

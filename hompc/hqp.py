@@ -405,7 +405,10 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
     off = list(accumulate((lev[2].shape[0] for lev in levels), initial=0))
     C_all = np.vstack([lev[2] for lev in levels]) if off[-1] else np.zeros((0, nb))
     norm_all = np.sqrt(np.einsum("ij,ij->i", C_all, C_all))  # ||c|| of each row
-    Cx_all = np.zeros(off[-1])  # C x at the current x (x = 0)
+    # C x at the current x for the first `valid` rows; every product's shape depends only on the
+    # levels solved so far, so a hierarchy and its prefix compute the prefix bit for bit alike
+    Cx_all = np.zeros(off[-1])
+    valid = off[-1]  # x = 0: every C x is zero
     bound_all = np.zeros(off[-1])  # held bounds of the rows held so far
     row_allow = np.zeros(off[-1])
     held_of: list[tuple[int, int, int]] = []
@@ -424,7 +427,10 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
         pieces = None
         # A level of inequalities that x_bar already satisfies has the unique optimum
         # x_p = 0, mu_p = 0 (its cost sigma/2 ||x_p||^2 + 1/2 ||mu_p||^2 is zero there): no QP.
-        needs = nz > 0 and (m > 0 or (k > 0 and bool(np.any(Cx_all[h : h + k] > d))))
+        if valid < h + k:
+            Cx_all[valid : h + k] = C_all[valid : h + k] @ x
+            valid = h + k
+        needs = nz > 0 and (m > 0 or (k > 0 and bool((Cx_all[h : h + k] > d).any())))
         if needs:
             keep = np.ones(h, dtype=bool)
             if h:
@@ -454,9 +460,9 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
                 res = A @ x - b
                 z = -(Vt[:q].T @ ((sv / (sv * sv + opts.sigma)) * (U[:, :q].T @ res)))
                 if n_held:
-                    Cx_new = C_all @ (x + (z if N is None else N @ z))
+                    Cx_new = held_C @ (x + (z if N is None else N @ z))  # k = 0: the held rows only
                     lim = held_bound + opts.hold_tolerance * np.maximum(1.0, np.abs(held_bound))
-                    over = keep & (Cx_new[:h] > lim)
+                    over = keep & (Cx_new > lim)
                     if over.any():
                         z = Cx_new = None
                         seed = over
@@ -474,7 +480,7 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
             dx = z if N is None else N @ z
             x_new = x + dx
             if Cx_new is None:
-                Cx_new = C_all @ x_new
+                Cx_new = C_all[: h + k] @ x_new
             step = math.sqrt(float(dx @ dx))
             # What this step may cost the higher levels (see LevelReport.drift_bound):
             for j in eq_held:
@@ -488,7 +494,9 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
                 worst = int(np.argmax(np.where(keep, excess - allowed, -np.inf)))
                 if excess[worst] > allowed[worst]:
                     _priority_lost(i, worst, excess[worst], allowed[worst], held_of, cols, opts)
-            x, Cx_all = x_new, Cx_new
+            x = x_new
+            Cx_all[: h + k] = Cx_new
+            valid = h + k
             if h:
                 # Re-read the held bounds from the actual solution (eq. 13).
                 np.maximum(held_bound, Cx_all[:h], out=held_bound)
@@ -522,7 +530,8 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
     # drift bound of each level (see LevelReport.drift_bound); blocks combine as an l2 norm
     bound = eq_allow.copy()
     for lvl, lo, hi in held_of:
-        bound[lvl] += float(np.linalg.norm(row_allow[lo:hi]))
+        seg = row_allow[lo:hi]
+        bound[lvl] += math.sqrt(float(seg @ seg))
     out.bound_sq += bound * bound
 
 

@@ -313,14 +313,15 @@ def _affine(fns, kind: str, states: np.ndarray, inputs: np.ndarray, dt: float) -
     cur = S[:, :nc]
     nv = v0.size
     # the constant Jacobians as read-only broadcast views (no copy per robot and step)
+    A_b, B_b, Vs_b, Vu_b = fns.affine_jacobians(dt, m, nc)
     return {
         "states": S,
         "next_states": nxt,
-        "A": np.broadcast_to(A, (m, nc, *A.shape)),
-        "B": np.broadcast_to(B, (m, nc, *B.shape)),
+        "A": A_b,
+        "B": B_b,
         "velocity": cur @ Vs.T + inputs @ Vu.T + v0 if nv else np.zeros((m, nc, 0)),
-        "velocity_ds": np.broadcast_to(Vs, (m, nc, *Vs.shape)),
-        "velocity_du": np.broadcast_to(Vu, (m, nc, *Vu.shape)),
+        "velocity_ds": Vs_b,
+        "velocity_du": Vu_b,
     }
 
 

@@ -80,6 +80,19 @@ class _ModelFunctions:
         su = ca.vertcat(s, u)
         self.affine = not ca.depends_on(ca.jacobian(ca.vertcat(s_next, vel), su), su)
         self._affine_terms: dict[float, tuple[np.ndarray, ...]] = {}
+        self._affine_views: dict[tuple, tuple[np.ndarray, ...]] = {}
+
+    def affine_jacobians(self, dt: float, m: int, nc: int) -> tuple[np.ndarray, ...]:
+        """``A, B, V_s, V_u`` of :meth:`affine_terms` as read-only (m, nc, ...) views, cached."""
+        key = (dt, m, nc)
+        views = self._affine_views.get(key)
+        if views is None:
+            _, A, B, _, Vs, Vu = self.affine_terms(dt)
+            views = tuple(np.broadcast_to(M, (m, nc, *M.shape)) for M in (A, B, Vs, Vu))
+            if len(self._affine_views) >= 16:
+                self._affine_views.pop(next(iter(self._affine_views)))
+            self._affine_views[key] = views
+        return views
 
     def affine_terms(self, dt: float) -> tuple[np.ndarray, ...]:
         """For affine dynamics: ``(c, A, B, v0, V_s, V_u)`` with ``s_next = A s + B u + c`` and
