@@ -212,6 +212,9 @@ def _spanning_entries(graph, mats, offsets, n_rows: int, n: int) -> dict:
     tree = breadth_first_tree(graph, n_rows, directed=False).tocoo()
     row_node = np.minimum(tree.row, tree.col)  # every edge joins a row node (< n_rows) and a column node
     col = np.maximum(tree.row, tree.col) - n_rows
+    # a row that is a leaf of the tree links no two columns: its entry proves nothing
+    links = np.bincount(row_node, minlength=n_rows)[row_node] >= 2
+    row_node, col = row_node[links], col[links]
     q_of = np.searchsorted(offsets, row_node, side="right") - 1
     witness = {}
     for q in np.unique(q_of):

@@ -552,6 +552,7 @@ def _blockwise_first_level(A, b, x, opts: _Options):
     The factorisation depends on ``A`` only. When ``A`` is the same matrix as in the previous
     call with this shape and ``tau`` (the dynamics of a linear model, e.g. omnidirectional
     robots, are the same at every MPC step), it is reused: the same numbers, not recomputed.
+    Matrices above ``FIRST_LEVEL_CACHE_MAX`` entries are not kept.
 
     Returns ``(z, (N, rank))``, or ``None`` when the rows do not split.
     """
@@ -565,10 +566,11 @@ def _blockwise_first_level(A, b, x, opts: _Options):
         if blocks is None:
             return None
         factors, N, rank = _factor_blocks(blocks, n, opts.tau)
-        N.setflags(write=False)  # shared with later calls: nothing may change it in place
-        if len(_FIRST_LEVEL) >= 8:
-            _FIRST_LEVEL.pop(next(iter(_FIRST_LEVEL)))
-        _FIRST_LEVEL[key] = (A.copy(), factors, N, rank)
+        if A.size <= FIRST_LEVEL_CACHE_MAX:
+            N.setflags(write=False)  # shared with later calls: nothing may change it in place
+            if len(_FIRST_LEVEL) >= 8:
+                _FIRST_LEVEL.pop(next(iter(_FIRST_LEVEL)))
+            _FIRST_LEVEL[key] = (A.copy(), factors, N, rank)
     z = np.zeros(n)
     residual = A @ x - b
     for cols, rows, U, s, Vt in factors:
@@ -581,6 +583,9 @@ def _blockwise_first_level(A, b, x, opts: _Options):
 
 _FIRST_LEVEL: dict = {}
 """The last first-level factorisation per shape and ``tau``: ``(A, factors, N, rank)``."""
+
+FIRST_LEVEL_CACHE_MAX = 1 << 21
+"""Largest first-level matrix (entries) whose factorisation is kept for the next call (16 MB)."""
 
 
 def _factor_blocks(blocks, n: int, tau: float):
@@ -950,11 +955,12 @@ def _quadprog_eq_level(AN, res, N, W, lim, Wx, sigma: float):
     p = AN.T @ res
     try:
         if W.shape[0] == 0:
-            return quadprog.solve_qp(Q, -p)[0]
-        G = W @ N
-        return quadprog.solve_qp(Q, -p, np.ascontiguousarray(-G.T), Wx - lim, 0)[0]
+            z = quadprog.solve_qp(Q, -p)[0]
+        else:
+            z = quadprog.solve_qp(Q, -p, np.ascontiguousarray(-(W @ N).T), Wx - lim, 0)[0]
     except ValueError:
         return None
+    return z if np.isfinite(z).all() else None
 
 
 def _owner(row: int, held_rows_of, levs) -> str:

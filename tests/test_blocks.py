@@ -282,3 +282,20 @@ def test_first_level_factors_are_reused_only_for_the_same_rows():
     fresh = solve_hierarchical(levels(A2), split=False, fast_paths=False)
     assert level_disagreement(changed, fresh) <= 1e-8
     assert not np.allclose(changed.x, first.x)
+
+
+def test_the_one_block_witness_keeps_only_rows_that_link_columns():
+    """Box rows touch one column each: they link nothing, so the remembered proof of one block skips them."""
+    import hompc.blocks as blocks
+
+    rng = np.random.default_rng(9)
+    box = Task(C=np.vstack([np.eye(60), -np.eye(60)]), d=np.ones(120), name="box")
+    chain = np.zeros((59, 60))
+    chain[np.arange(59), np.arange(59)] = 1.0
+    chain[np.arange(59), np.arange(1, 60)] = rng.normal(size=59)  # row j links columns j and j + 1
+    levels = [box, Task(A=chain, b=np.ones(59), name="chain")]
+    blocks._CACHE.clear()
+    assert find_blocks(levels) is None
+    ((kind, witness),) = blocks._CACHE.values()
+    assert kind is blocks._connected and set(witness) == {2}  # only the chain's A (matrix 2)
+    assert sum(len(v) for v in witness.values()) == 2 * 59  # both entries of every chain row
