@@ -96,8 +96,10 @@ class LevelReport:
     and ``x_global`` is ``x_bar_p`` of eq. (4).
 
     ``rows`` is the level's stacked task (its rows of eq. 3, weights applied);
-    the ``*_at_level`` residuals are computed from it and ``x_global`` on
-    first access.
+    the residuals are computed from it on first access: the final ones
+    (``eq_residual``, ``ineq_violation``, ``slack``) at ``x_final``, the
+    ``*_at_level`` ones at ``x_global``. Nothing is computed for a report
+    that is never read.
 
     ``drift_bound`` is what the algorithm guarantees for this level against
     all lower levels, accumulated while solving: a later step ``dx`` can
@@ -113,9 +115,6 @@ class LevelReport:
     tasks: tuple[str, ...]
     n_eq: int
     n_ineq: int
-    eq_residual: float
-    ineq_violation: float
-    slack: np.ndarray
     rank: int
     nullspace_dim: int
     held_rows: int
@@ -127,15 +126,34 @@ class LevelReport:
     x_global: np.ndarray = field(repr=False)
     drift_bound: float = 0.0
     rows: Task | None = field(default=None, repr=False)
+    x_final: np.ndarray | None = field(default=None, repr=False)
+    _final: tuple[float, float, np.ndarray] | None = field(default=None, init=False, repr=False)
     _at_level: tuple[float, float] | None = field(default=None, init=False, repr=False)
+
+    def _residuals_final(self) -> tuple[float, float, np.ndarray]:
+        if self._final is None:
+            self._final = _level_residuals(self.rows, self.x_final)
+        return self._final
+
+    @property
+    def eq_residual(self) -> float:
+        """``||A_p x - b_p||`` at the final solution."""
+        return self._residuals_final()[0]
+
+    @property
+    def ineq_violation(self) -> float:
+        """``||max(C_p x - d_p, 0)||`` at the final solution."""
+        return self._residuals_final()[1]
+
+    @property
+    def slack(self) -> np.ndarray:
+        """(k,) ``max(C_p x - d_p, 0)`` at the final solution: the smallest feasible slack."""
+        return self._residuals_final()[2]
 
     def _residuals_at_level(self) -> tuple[float, float]:
         if self._at_level is None:
-            if self.rows is None:
-                self._at_level = (self.eq_residual, self.ineq_violation)
-            else:
-                eq, viol, _ = _level_residuals(self.rows, self.x_global)
-                self._at_level = (eq, viol)
+            eq, viol, _ = _level_residuals(self.rows, self.x_global)
+            self._at_level = (eq, viol)
         return self._at_level
 
     @property
@@ -316,9 +334,10 @@ def solve_hierarchical(
                 _solve_group(group, opts, out)
         n_blocks = blocks.n_blocks
     x = out.x_global[-1].copy()
+    x_final = x.copy()  # what the reports' residuals are computed at, when first read
+    x_final.setflags(write=False)
     reports = []
     for i, (lev, task) in enumerate(zip(levs, stacked)):
-        eq_res, viol, slack = _level_residuals(task, x)
         reports.append(
             LevelReport(
                 index=i,
@@ -326,9 +345,6 @@ def solve_hierarchical(
                 tasks=lev.names,
                 n_eq=task.n_eq,
                 n_ineq=task.n_ineq,
-                eq_residual=eq_res,
-                ineq_violation=viol,
-                slack=slack,
                 rank=int(out.rank[i]),
                 nullspace_dim=int(out.nullspace_dim[i]),
                 held_rows=int(out.held[i]),
@@ -340,6 +356,7 @@ def solve_hierarchical(
                 x_global=out.x_global[i],
                 drift_bound=float(np.sqrt(out.bound_sq[i])),
                 rows=task,
+                x_final=x_final,
             )
         )
     total = time.perf_counter() - t_start
@@ -370,12 +387,13 @@ class _Record:
 
     def __init__(self, n: int, L: int) -> None:
         self.x_global = np.zeros((L, n))
-        self.rank = np.zeros(L, dtype=np.int64)
-        self.nullspace_dim = np.zeros(L, dtype=np.int64)
-        self.held = np.zeros(L, dtype=np.int64)
-        self.dropped = np.zeros(L, dtype=np.int64)
-        self.tol = np.zeros(L)
-        self.time = np.zeros(L)
+        # per-level scalars as Python lists: cheaper to update one entry than numpy arrays
+        self.rank = [0] * L
+        self.nullspace_dim = [0] * L
+        self.held = [0] * L
+        self.dropped = [0] * L
+        self.tol = [0.0] * L
+        self.time = [0.0] * L
         self.bound_sq = np.zeros(L)
         self.solvers: list[list[str]] = [[] for _ in range(L)]
 
@@ -405,6 +423,7 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
     off = list(accumulate((lev[2].shape[0] for lev in levels), initial=0))
     C_all = np.vstack([lev[2] for lev in levels]) if off[-1] else np.zeros((0, nb))
     norm_all = np.sqrt(np.einsum("ij,ij->i", C_all, C_all))  # ||c|| of each row
+    drop_all = opts.drop_tolerance * np.maximum(norm_all, 1e-300)  # ||c N|| at most this: dropped
     # C x at the current x for the first `valid` rows; every product's shape depends only on the
     # levels solved so far, so a hierarchy and its prefix compute the prefix bit for bit alike
     Cx_all = np.zeros(off[-1])
@@ -418,6 +437,7 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
         t0 = time.perf_counter()
         m, k, h = A.shape[0], C.shape[0], off[i]
         held_C, held_norm, held_bound = C_all[:h], norm_all[:h], bound_all[:h]
+        scale = None  # max(1, |held bound|), when needed
         nz = nb if N is None else N.shape[1]
         svd = None
         AN = None
@@ -435,12 +455,13 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
             keep = np.ones(h, dtype=bool)
             if h:
                 HN = held_C if N is None else held_C @ N
-                keep = np.sqrt(np.einsum("ij,ij->i", HN, HN)) > opts.drop_tolerance * np.maximum(held_norm, 1e-300)
+                keep = np.sqrt(np.einsum("ij,ij->i", HN, HN)) > drop_all[:h]
             n_held = int(np.count_nonzero(keep))
             n_drop = h - n_held
             tol_used = opts.hold_tolerance
-            z = None
+            z = dx = None
             Cx_new = None  # C x_new, when already known
+            checked = False  # the held rows were checked against their QP bound already
             pieces = None
             seed = None  # held rows the closed form violated: where the relaxed QP starts
             if opts.fast_paths and k == 0 and N is None and h == 0 and m >= BLOCKWISE_MIN_ROWS:
@@ -459,13 +480,16 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
                 q = sv.size
                 res = A @ x - b
                 z = -(Vt[:q].T @ ((sv / (sv * sv + opts.sigma)) * (U[:, :q].T @ res)))
+                dx = z if N is None else N @ z
                 if n_held:
-                    Cx_new = held_C @ (x + (z if N is None else N @ z))  # k = 0: the held rows only
-                    lim = held_bound + opts.hold_tolerance * np.maximum(1.0, np.abs(held_bound))
-                    over = keep & (Cx_new > lim)
+                    Cx_new = held_C @ (x + dx)  # k = 0: the held rows only
+                    scale = np.maximum(1.0, np.abs(held_bound))
+                    over = keep & (Cx_new > held_bound + opts.hold_tolerance * scale)
                     if over.any():
-                        z = Cx_new = None
+                        z = dx = Cx_new = None
                         seed = over
+                    else:
+                        checked = True
                 if z is not None:
                     solver = "closed form"
             if z is None:
@@ -477,7 +501,8 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
                     )
                 else:
                     z, tol_used, solver = _level_qp(i, A, b, C, d, x, Nf, held_C, held_bound, keep, opts)
-            dx = z if N is None else N @ z
+            if dx is None:
+                dx = z if N is None else N @ z
             x_new = x + dx
             if Cx_new is None:
                 Cx_new = C_all[: h + k] @ x_new
@@ -488,12 +513,15 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
             if n_drop:
                 row_allow[:h][~keep] += opts.drop_tolerance * held_norm[~keep] * step
             if n_held:
-                excess = Cx_new[:h] - held_bound
-                allowed = np.where(keep, (tol_used + 1e-7) * np.maximum(1.0, np.abs(held_bound)), 0.0)
+                if scale is None:
+                    scale = np.maximum(1.0, np.abs(held_bound))
+                allowed = np.where(keep, (tol_used + 1e-7) * scale, 0.0)
                 row_allow[:h] += allowed
-                worst = int(np.argmax(np.where(keep, excess - allowed, -np.inf)))
-                if excess[worst] > allowed[worst]:
-                    _priority_lost(i, worst, excess[worst], allowed[worst], held_of, cols, opts)
+                if not checked:  # (a checked row is within tol * scale < allowed)
+                    excess = Cx_new[:h] - held_bound
+                    worst = int(np.argmax(np.where(keep, excess - allowed, -np.inf)))
+                    if excess[worst] > allowed[worst]:
+                        _priority_lost(i, worst, excess[worst], allowed[worst], held_of, cols, opts)
             x = x_new
             Cx_all[: h + k] = Cx_new
             valid = h + k

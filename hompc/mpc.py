@@ -43,7 +43,7 @@ from hompc.hqp import HierarchicalSolution, WeightedSolution, solve_hierarchical
 from hompc.layout import Layout
 from hompc.linearisation import LinearisationPoint, Plan
 from hompc.models import RobotModel
-from hompc.task import Level
+from hompc.task import Level, Task
 from hompc.tasks.base import FleetTask
 from hompc.tasks.dynamics import Dynamics
 from hompc.tasks.limits import InputLimits, InputRateLimits
@@ -180,7 +180,9 @@ class StepResult:
             rollout, linearisation, all task rows).
         solve_time: seconds in the solver (hierarchy or weighted QP).
         step_time: seconds of the whole step, from the measured state to the input to
-            apply (setup, solve, and reading the plan and the input from the solution).
+            apply (setup, solve, and reading the plan and the input from the solution);
+            the per-level residual report (``eq_residual``, ``ineq_violation``) is
+            computed after it, as diagnostics.
         x: the optimisation vector (15).
         solution: the solver's report.
         point: the linearisation point.
@@ -364,13 +366,18 @@ class HOMPC:
                     t = task.rows(point)
                 except TaskError as exc:
                     raise TaskError(f"{self._where(i, lev)}: {exc}") from None
+                if not isinstance(t, Task):
+                    raise TaskError(
+                        f"{self._where(i, lev)}: task {task.name!r} returned {type(t).__name__}, not a Task"
+                    )
                 if t.n != n:
                     raise TaskError(
                         f"{self._where(i, lev)}: task {task.name!r} returned rows with {t.n} columns, "
                         f"the optimisation vector has {n}"
                     )
                 rows.append(t)
-            out.append(Level(tuple(rows), lev.weights, name=lev.name))
+            # every part checked: the rows here, the weights and the name by TaskLevel
+            out.append(Level._trusted(tuple(rows), lev.weights, lev.name))
             weights.append(lev.weight)
         return out, weights
 
@@ -394,16 +401,14 @@ class HOMPC:
         solution = self.solve(levels, weights)
         t2 = _time.perf_counter()
         plan = point.plan(solution.x)
-        if isinstance(solution, HierarchicalSolution):
-            eq = np.array([r.eq_residual for r in solution.levels])
-            ineq = np.array([r.ineq_violation for r in solution.levels])
-        else:
-            eq = np.array([r.eq_residual for r in solution.tasks])
-            ineq = np.array([r.ineq_violation for r in solution.tasks])
         inputs = [u[0].copy() for u in plan.inputs]
         self._nominal_inputs = [np.concatenate([u[1:], u[-1:]], axis=0) for u in plan.inputs]
         self.last_inputs = [u.copy() for u in inputs]
-        t3 = _time.perf_counter()
+        t3 = _time.perf_counter()  # the input to apply is known
+        # the per-level residual report (diagnostics, computed on first read)
+        reports = solution.levels if isinstance(solution, HierarchicalSolution) else solution.tasks
+        eq = np.array([r.eq_residual for r in reports])
+        ineq = np.array([r.ineq_violation for r in reports])
         result = StepResult(
             time=float(time),
             inputs=inputs,

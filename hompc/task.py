@@ -304,6 +304,17 @@ class Level:
         if not self.name:
             values["name"] = "+".join(t.name or "<unnamed>" for t in tasks)
 
+    @classmethod
+    def _trusted(cls, tasks: tuple[Task, ...], weights: tuple[float, ...], name: str) -> Level:
+        """Build from checked parts (Task objects of one ``n``, one positive finite weight each,
+        a non-empty name) without checking them again: internal use (:meth:`hompc.HOMPC.build`)."""
+        level = object.__new__(cls)
+        values = level.__dict__  # frozen dataclass: fill the instance dict directly
+        values["tasks"] = tasks
+        values["weights"] = weights
+        values["name"] = name
+        return level
+
     @property
     def n(self) -> int:
         return self.tasks[0].n

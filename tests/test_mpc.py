@@ -232,6 +232,20 @@ def test_user_task_plugs_in_without_changing_the_mpc():
     np.testing.assert_allclose(res.positions[-1, 0], [1.0, 1.0], atol=1e-3)
 
 
+def test_a_user_task_returning_something_else_than_rows_is_named():
+    """rows() must return a Task; anything else is reported with the level and the task."""
+
+    class Broken(FleetTask):
+        default_name = "broken"
+
+        def rows(self, point):
+            return {"C": np.zeros((1, point.layout.n))}
+
+    mpc = HOMPC([Omnidirectional()], [Broken(), Goal([1.0, 0.0])])
+    with pytest.raises(TaskError, match="task 'broken' returned dict, not a Task"):
+        mpc.step([np.zeros(2)])
+
+
 @pytest.mark.parametrize(
     "make, message",
     [
