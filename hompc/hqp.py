@@ -1000,13 +1000,29 @@ def _owner(row: int, held_rows_of, levs) -> str:
 
 @dataclass
 class TaskReport:
-    """Residuals of one task at the weighted solution (unweighted rows)."""
+    """Residuals of one task at the weighted solution (unweighted rows), computed on first read."""
 
     name: str
     weight_eq: float
     weight_ineq: float
-    eq_residual: float
-    ineq_violation: float
+    rows: Task = field(repr=False)
+    x_final: np.ndarray = field(repr=False)
+    _final: tuple[float, float, np.ndarray] | None = field(default=None, init=False, repr=False)
+
+    def _residuals(self) -> tuple[float, float, np.ndarray]:
+        if self._final is None:
+            self._final = _level_residuals(self.rows, self.x_final)
+        return self._final
+
+    @property
+    def eq_residual(self) -> float:
+        """``||A x - b||`` of the task at the weighted solution."""
+        return self._residuals()[0]
+
+    @property
+    def ineq_violation(self) -> float:
+        """``||max(C x - d, 0)||`` of the task at the weighted solution."""
+        return self._residuals()[1]
 
 
 @dataclass
@@ -1127,14 +1143,10 @@ def solve_weighted(tasks, weights, *, backend="quadprog", sigma: float = 1e-6) -
         raise InfeasibleError(
             f"hard inequalities are violated by {np.max(in_err):.3g}", tasks=tuple(hard_names), backend=be_name
         )
+    x_final = x.copy()  # what the reports' residuals are computed at, when first read
+    x_final.setflags(write=False)
     reports = [
-        TaskReport(
-            name=t.name,
-            weight_eq=we,
-            weight_ineq=wi,
-            eq_residual=float(np.linalg.norm(t.eq_residual(x))),
-            ineq_violation=float(np.linalg.norm(t.ineq_violation(x))),
-        )
+        TaskReport(name=t.name, weight_eq=we, weight_ineq=wi, rows=t, x_final=x_final)
         for t, (we, wi) in zip(tasks, pairs)
     ]
     return WeightedSolution(x=x, tasks=reports, backend=be_name, sigma=sigma, solve_time=elapsed)
