@@ -377,7 +377,8 @@ class HOMPC:
                     )
                 rows.append(t)
             # every part checked: the rows here, the weights and the name by TaskLevel
-            out.append(Level._trusted(tuple(rows), lev.weights, lev.name))
+            name = lev.name or "+".join(t.name or "<unnamed>" for t in rows)
+            out.append(Level._trusted(tuple(rows), lev.weights, name))
             weights.append(lev.weight)
         return out, weights
 
