@@ -78,8 +78,35 @@ def null_space(M: np.ndarray, tau: float = 1e-6) -> tuple[np.ndarray, int]:
     return Vt[r:].T.copy(), r
 
 
+class _FinalResiduals:
+    """Residuals of ``rows`` at ``x_final``, computed on first read (the reports' diagnostics).
+
+    For dataclasses with the fields ``rows`` (a :class:`Task`), ``x_final`` and ``_final``.
+    """
+
+    def _residuals_final(self) -> tuple[float, float, np.ndarray]:
+        if self._final is None:
+            self._final = _level_residuals(self.rows, self.x_final)
+        return self._final
+
+    @property
+    def eq_residual(self) -> float:
+        """``||A x - b||`` at the final solution."""
+        return self._residuals_final()[0]
+
+    @property
+    def ineq_violation(self) -> float:
+        """``||max(C x - d, 0)||`` at the final solution."""
+        return self._residuals_final()[1]
+
+    @property
+    def slack(self) -> np.ndarray:
+        """(k,) ``max(C x - d, 0)`` at the final solution: the smallest feasible slack."""
+        return self._residuals_final()[2]
+
+
 @dataclass
-class LevelReport:
+class LevelReport(_FinalResiduals):
     """What happened at one priority level.
 
     Residuals are norms of the level's stacked (weighted) rows. The ``*_at_level``
@@ -129,26 +156,6 @@ class LevelReport:
     x_final: np.ndarray | None = field(default=None, repr=False)
     _final: tuple[float, float, np.ndarray] | None = field(default=None, init=False, repr=False)
     _at_level: tuple[float, float] | None = field(default=None, init=False, repr=False)
-
-    def _residuals_final(self) -> tuple[float, float, np.ndarray]:
-        if self._final is None:
-            self._final = _level_residuals(self.rows, self.x_final)
-        return self._final
-
-    @property
-    def eq_residual(self) -> float:
-        """``||A_p x - b_p||`` at the final solution."""
-        return self._residuals_final()[0]
-
-    @property
-    def ineq_violation(self) -> float:
-        """``||max(C_p x - d_p, 0)||`` at the final solution."""
-        return self._residuals_final()[1]
-
-    @property
-    def slack(self) -> np.ndarray:
-        """(k,) ``max(C_p x - d_p, 0)`` at the final solution: the smallest feasible slack."""
-        return self._residuals_final()[2]
 
     def _residuals_at_level(self) -> tuple[float, float]:
         if self._at_level is None:
@@ -999,7 +1006,7 @@ def _owner(row: int, held_rows_of, levs) -> str:
 
 
 @dataclass
-class TaskReport:
+class TaskReport(_FinalResiduals):
     """Residuals of one task at the weighted solution (unweighted rows), computed on first read."""
 
     name: str
@@ -1008,21 +1015,6 @@ class TaskReport:
     rows: Task = field(repr=False)
     x_final: np.ndarray = field(repr=False)
     _final: tuple[float, float, np.ndarray] | None = field(default=None, init=False, repr=False)
-
-    def _residuals(self) -> tuple[float, float, np.ndarray]:
-        if self._final is None:
-            self._final = _level_residuals(self.rows, self.x_final)
-        return self._final
-
-    @property
-    def eq_residual(self) -> float:
-        """``||A x - b||`` of the task at the weighted solution."""
-        return self._residuals()[0]
-
-    @property
-    def ineq_violation(self) -> float:
-        """``||max(C x - d, 0)||`` of the task at the weighted solution."""
-        return self._residuals()[1]
 
 
 @dataclass

@@ -377,8 +377,7 @@ class HOMPC:
                     )
                 rows.append(t)
             # every part checked: the rows here, the weights and the name by TaskLevel
-            name = lev.name or "+".join(t.name or "<unnamed>" for t in rows)
-            out.append(Level._trusted(tuple(rows), lev.weights, name))
+            out.append(Level._trusted(tuple(rows), lev.weights, lev.name))
             weights.append(lev.weight)
         return out, weights
 

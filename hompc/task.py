@@ -256,6 +256,11 @@ class Task:
         return cls._trusted(A, b, C, d, name)
 
 
+def _level_name(tasks) -> str:
+    """The default name of a level: its task names joined by ``+``."""
+    return "+".join(t.name or "<unnamed>" for t in tasks)
+
+
 def _frozen(arr: np.ndarray) -> np.ndarray:
     arr.setflags(write=False)
     return arr
@@ -302,17 +307,17 @@ class Level:
         values["tasks"] = tasks
         values["weights"] = weights
         if not self.name:
-            values["name"] = "+".join(t.name or "<unnamed>" for t in tasks)
+            values["name"] = _level_name(tasks)
 
     @classmethod
-    def _trusted(cls, tasks: tuple[Task, ...], weights: tuple[float, ...], name: str) -> Level:
-        """Build from checked parts (Task objects of one ``n``, one positive finite weight each,
-        a non-empty name) without checking them again: internal use (:meth:`hompc.HOMPC.build`)."""
+    def _trusted(cls, tasks: tuple[Task, ...], weights: tuple[float, ...], name: str = "") -> Level:
+        """Build from checked parts (Task objects of one ``n``, one positive finite weight each)
+        without checking them again: internal use (:meth:`hompc.HOMPC.build`)."""
         level = object.__new__(cls)
         values = level.__dict__  # frozen dataclass: fill the instance dict directly
         values["tasks"] = tasks
         values["weights"] = weights
-        values["name"] = name
+        values["name"] = name or _level_name(tasks)
         return level
 
     @property
