@@ -7,7 +7,9 @@ for ``z`` (the paper's partial solution ``x_p``) and its slack ``mu_p``, then
 * eq. (4): ``x_bar_p = x_bar_{p-1} + N_{p-1} z``;
 * eqs. (5)-(7): ``N_p = N_{p-1} Null(A_p N_{p-1})``, the null space taken from
   the SVD with rank ``r = #{sigma_i > tau}``; a level without equalities
-  leaves ``N`` unchanged;
+  leaves ``N`` unchanged. With the fast paths, a large equality level first
+  tries a pivoted QR whose rank is certified to be that ``r``
+  (:func:`_qr_factor`), and keeps the SVD when it cannot be;
 * eq. (13): the level's inequality rows join the held stack ``C_bar``,
   bounded by ``d_p + mu_p`` so no lower level can increase their violation.
 
@@ -35,13 +37,19 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from functools import lru_cache, partial
 from itertools import accumulate
 
 import numpy as np
 import quadprog
+from scipy.linalg.lapack import dgeqp3 as _geqp3
 from scipy.linalg.lapack import dgesdd as _gesdd
+from scipy.linalg.lapack import dorgqr as _orgqr
+from scipy.linalg.lapack import dpotrf as _potrf
+from scipy.linalg.lapack import dpotrs as _potrs
+from scipy.linalg.lapack import dtrtri as _trtri
 
 from hompc.backends import QPFailure, QPInfeasible, get_backend
 from hompc.backends.quadprog_backend import QuadprogBackend
@@ -49,6 +57,8 @@ from hompc.blocks import find_blocks
 from hompc.errors import InfeasibleError, SolverError, TaskError
 from hompc.qp import LevelProblem, WeightedProblem
 from hompc.task import Level, Task, as_levels
+
+_EPS = float(np.finfo(float).eps)
 
 __all__ = [
     "LevelReport",
@@ -191,18 +201,27 @@ class HierarchicalSolution:
 
     Attributes:
         x: (n,) the global solution ``x_bar_m``.
-        levels: one :class:`LevelReport` per level, highest priority first.
+        levels: one :class:`LevelReport` per level, highest priority first. The
+            solver may pass a function that builds them; they are then built on
+            first read (diagnostics: ``x`` does not need them).
         backend, sigma, tau: the settings used.
-        solve_time: wall time of the whole hierarchy, in seconds.
+        solve_time: wall time of the whole hierarchy, in seconds (the reports not included
+            when they are built on first read).
     """
 
     x: np.ndarray
-    levels: list[LevelReport]
+    _levels: list[LevelReport] | Callable[[], list[LevelReport]] = field(repr=False)
     backend: str
     sigma: float
     tau: float
     solve_time: float
     blocks: int = 1
+
+    @property
+    def levels(self) -> list[LevelReport]:
+        if callable(self._levels):
+            self._levels = self._levels()
+        return self._levels
 
     def priority_drift(self) -> float:
         """Largest worsening of any level's residual norms after that level was solved.
@@ -329,7 +348,7 @@ def solve_hierarchical(
     opts = _Options(be, be_name, sigma, tau, hold_tolerance, drop_tolerance, max_hold_tolerance, fast_paths, levs)
     out = _Record(n, L)
     if blocks is None:
-        if any(getattr(t, "is_sparse", False) for t in stacked):
+        if not all(type(t.A) is np.ndarray and type(t.C) is np.ndarray for t in stacked):
             stacked = [t.dense() for t in stacked]
         _solve_one([(t.A, t.b, t.C, t.d) for t in stacked], None, opts, out)
         n_blocks = 1
@@ -341,7 +360,13 @@ def solve_hierarchical(
                 _solve_group(group, opts, out)
         n_blocks = blocks.n_blocks
     x = out.x_global[-1].copy()
-    x_final = x.copy()  # what the reports' residuals are computed at, when first read
+    total = time.perf_counter() - t_start
+    return HierarchicalSolution(x, partial(_level_reports, levs, stacked, out), be_name, sigma, tau, total, n_blocks)
+
+
+def _level_reports(levs: list[Level], stacked: list[Task], out: _Record) -> list[LevelReport]:
+    """The per-level reports of a solved hierarchy (built when first read)."""
+    x_final = out.x_global[-1].copy()  # what the reports' residuals are computed at, when first read
     x_final.setflags(write=False)
     reports = []
     for i, (lev, task) in enumerate(zip(levs, stacked)):
@@ -366,10 +391,7 @@ def solve_hierarchical(
                 x_final=x_final,
             )
         )
-    total = time.perf_counter() - t_start
-    return HierarchicalSolution(
-        x=x, levels=reports, backend=be_name, sigma=sigma, tau=tau, solve_time=total, blocks=n_blocks
-    )
+    return reports
 
 
 SPLIT_MIN_COLUMNS = 48
@@ -447,6 +469,7 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
         scale = None  # max(1, |held bound|), when needed
         nz = nb if N is None else N.shape[1]
         svd = None
+        qr = None  # a certified _QRFactor of A_p N_{p-1}, in place of the SVD
         AN = None
         n_held = n_drop = 0
         tol_used = 0.0
@@ -479,14 +502,21 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
                 z, first_null = pieces
                 solver = "closed form"
             elif opts.fast_paths and k == 0:
-                # Equalities only: regularised least squares in closed form from the SVD of
+                # Equalities only: regularised least squares in closed form from the factors of
                 # A_p N_{p-1} (kept for eq. 6); the QP's optimum if it satisfies the held rows.
+                # A large level tries the certified QR (same rank, same null space), else the SVD.
                 AN = A if N is None else A @ N
-                svd = _svd(AN)
-                U, sv, Vt = svd
-                q = sv.size
                 res = A @ x - b
-                z = -(Vt[:q].T @ ((sv / (sv * sv + opts.sigma)) * (U[:, :q].T @ res)))
+                qr = _qr_factor(AN, opts.tau) if min(AN.shape) >= QR_MIN_SIZE else None
+                if qr is not None:
+                    z = _qr_closed_form(qr, res, opts.sigma)
+                    if z is None:
+                        qr = None  # too ill-conditioned for the normal equations: the SVD decides
+                if qr is None:
+                    svd = _svd(AN)
+                    U, sv, Vt = svd
+                    q = sv.size
+                    z = -(Vt[:q].T @ ((sv / (sv * sv + opts.sigma)) * (U[:, :q].T @ res)))
                 dx = z if N is None else N @ z
                 if n_held:
                     Cx_new = held_C @ (x + dx)  # k = 0: the held rows only
@@ -544,10 +574,13 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
             N, rank = first_null
             eq_held.append(i)
         elif m and nz > 0:
-            if svd is None:
-                svd = _svd(A if N is None else A @ N)
-            rank = int(np.count_nonzero(svd[1] > opts.tau))
-            V = svd[2][rank:].T
+            if qr is not None:
+                rank, V = qr.rank, qr.null_basis()
+            else:
+                if svd is None:
+                    svd = _svd(A if N is None else A @ N)
+                rank = int(np.count_nonzero(svd[1] > opts.tau))
+                V = svd[2][rank:].T
             N = V if N is None else N @ V
             eq_held.append(i)
         nz_after = nb if N is None else N.shape[1]
@@ -641,6 +674,108 @@ def _factor_blocks(blocks, n: int, tau: float):
         N[cols, at : at + V.shape[1]] = V
         at += V.shape[1]
     return factors, N, rank
+
+
+QR_MIN_SIZE = 16
+"""Equality levels with ``min(rows, free variables)`` at least this try :func:`_qr_factor` before the SVD."""
+
+QR_KAPPA_MAX = 1e6
+"""Largest certified condition number of the normal equations :func:`_qr_closed_form` solves."""
+
+
+@dataclass
+class _QRFactor:
+    """``M^T[:, piv] = Q R`` with a certified rank (see :func:`_qr_factor`)."""
+
+    Q: np.ndarray  # (nz, nz) orthogonal
+    R1: np.ndarray  # (rank, m): the leading rows of R
+    piv: np.ndarray  # (m,) row permutation of M
+    rank: int
+    norm: float  # ||M||_F
+    s_low: float  # a lower bound on the rank-th singular value of M
+
+    def null_basis(self) -> np.ndarray:
+        """Orthonormal basis of the null space of ``M`` (nz, nz - rank), eq. (6)."""
+        return self.Q[:, self.rank :]
+
+
+def _qr_factor(M: np.ndarray, tau: float) -> _QRFactor | None:
+    """Rank-revealing QR of ``M`` (m, nz) whose rank is certified to be the SVD's of eq. (7).
+
+    ``M^T P = Q R`` (LAPACK ``geqp3``, column pivoting). Let ``r`` count the diagonal
+    entries of ``R`` above ``tau``, ``R11`` its leading ``r x r`` block and ``R22`` the
+    trailing block. Then ``sigma_r(M) >= sigma_min(R11) >= 1 / ||R11^-1||_F`` and
+    ``sigma_{r+1}(M) <= ||R22||_2 <= ||R22||_F``. The
+    factor is accepted only when these bounds put ``tau`` strictly between the two
+    singular values with a margin ``delta = 64 max(m, nz) eps ||M||_F`` for round-off,
+    *and* ``||R22||_F <= delta`` (``M`` is rank deficient to working precision, so the
+    last ``nz - r`` columns of ``Q`` span the null space the SVD would give, to
+    round-off). Otherwise ``None``: the caller takes the SVD.
+    """
+    m, nz = M.shape
+    k = min(m, nz)
+    qr, jpvt, tq, _, info = _geqp3(M.T)
+    if info != 0 or not np.isfinite(qr).all():
+        return None
+    r = int(np.count_nonzero(np.abs(qr.diagonal()[:k]) > tau))
+    norm = math.sqrt(float(np.einsum("ij,ij->", M, M)))
+    delta = 64 * max(m, nz) * _EPS * norm
+    R = qr[:k] * _upper_mask(k, m)  # R (the reflectors below the diagonal zeroed)
+    R22 = R[r:, r:]
+    t22 = math.sqrt(float(np.einsum("ij,ij->", R22, R22)))
+    if not (t22 <= delta and t22 + delta < tau):
+        return None
+    R1 = R[:r]
+    s_low = math.inf
+    if r:
+        inv, info = _trtri(R1[:, :r])
+        if info != 0:
+            return None
+        s_low = 0.99 / math.sqrt(float(np.einsum("ij,ij->", inv, inv)))  # ||X||_2 <= ||X||_F
+        if not s_low - delta > tau:
+            return None
+    if nz <= m:
+        Q, _, info = _orgqr(qr[:, :nz], tq)
+    else:
+        full = np.zeros((nz, nz))
+        full[:, :m] = qr
+        Q, _, info = _orgqr(full, tq)
+    if info != 0:
+        return None
+    return _QRFactor(Q, R1, jpvt - 1, r, norm, s_low)
+
+
+@lru_cache(maxsize=64)
+def _upper_mask(k: int, m: int) -> np.ndarray:
+    """(k, m) 1.0 on and above the diagonal, 0.0 below (read-only)."""
+    mask = np.triu(np.ones((k, m)))
+    mask.setflags(write=False)
+    return mask
+
+
+def _qr_closed_form(f: _QRFactor, res: np.ndarray, sigma: float) -> np.ndarray | None:
+    """``argmin ||M z + res||^2 + sigma ||z||^2`` from a certified :class:`_QRFactor`.
+
+    With ``w = Q^T z``, ``M z = P R^T w``. ``R22`` is zero to working precision, so the
+    last ``nz - r`` entries of ``w`` only cost ``sigma``: they are 0, and the first ``r``
+    solve ``(R1 R1^T + sigma I) w1 = -R1 P^T res`` (Cholesky). ``None`` when the bound on
+    that system's condition number, ``(||M||_F^2 + sigma) / (s_low^2 + sigma)``, exceeds
+    ``QR_KAPPA_MAX`` (the caller takes the SVD).
+    """
+    r = f.rank
+    if r == 0:
+        return np.zeros(f.Q.shape[0])
+    if (f.norm * f.norm + sigma) / (f.s_low * f.s_low + sigma) > QR_KAPPA_MAX:
+        return None
+    G = f.R1 @ f.R1.T
+    G.flat[:: r + 1] += sigma
+    c, info = _potrf(G)
+    if info != 0:
+        return None
+    w, info = _potrs(c, f.R1 @ res[f.piv])
+    if info != 0:
+        return None
+    return -(f.Q[:, :r] @ w)
 
 
 def _svd(M: np.ndarray):
