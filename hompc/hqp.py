@@ -366,6 +366,7 @@ def solve_hierarchical(
 
 def _level_reports(levs: list[Level], stacked: list[Task], out: _Record) -> list[LevelReport]:
     """The per-level reports of a solved hierarchy (built when first read)."""
+    out.settle()
     x_final = out.x_global[-1].copy()  # what the reports' residuals are computed at, when first read
     x_final.setflags(write=False)
     reports = []
@@ -425,6 +426,12 @@ class _Record:
         self.time = [0.0] * L
         self.bound_sq = np.zeros(L)
         self.solvers: list[list[str]] = [[] for _ in range(L)]
+        self.pending: list = []  # diagnostics left to compute (held/dropped counts, drift bounds)
+
+    def settle(self) -> None:
+        """Compute the diagnostics the solve left for later (see :func:`_settle_one`)."""
+        while self.pending:
+            self.pending.pop(0)()
 
     def solver(self, level: int, names) -> None:
         for name in names:
@@ -451,27 +458,24 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
     N = None  # identity until the first equality level
     off = list(accumulate((lev[2].shape[0] for lev in levels), initial=0))
     C_all = np.vstack([lev[2] for lev in levels]) if off[-1] else np.zeros((0, nb))
-    norm_all = np.sqrt(np.einsum("ij,ij->i", C_all, C_all))  # ||c|| of each row
-    drop_all = opts.drop_tolerance * np.maximum(norm_all, 1e-300)  # ||c N|| at most this: dropped
+    drops: list[np.ndarray] = []  # ||c N|| at most drops[0] (per row): dropped; computed when first needed
     # C x at the current x for the first `valid` rows; every product's shape depends only on the
     # levels solved so far, so a hierarchy and its prefix compute the prefix bit for bit alike
     Cx_all = np.zeros(off[-1])
     valid = off[-1]  # x = 0: every C x is zero
     bound_all = np.zeros(off[-1])  # held bounds of the rows held so far
-    row_allow = np.zeros(off[-1])
     held_of: list[tuple[int, int, int]] = []
     eq_held: list[int] = []
-    eq_allow = np.zeros(len(levels))
+    steps: list[tuple] = []  # what each step may cost the higher levels, for the drift bounds (_settle_one)
     for i, (A, b, C, d) in enumerate(levels):
         t0 = time.perf_counter()
         m, k, h = A.shape[0], C.shape[0], off[i]
-        held_C, held_norm, held_bound = C_all[:h], norm_all[:h], bound_all[:h]
+        held_C, held_bound = C_all[:h], bound_all[:h]
         scale = None  # max(1, |held bound|), when needed
         nz = nb if N is None else N.shape[1]
         svd = None
         qr = None  # a certified _QRFactor of A_p N_{p-1}, in place of the SVD
         AN = None
-        n_held = n_drop = 0
         tol_used = 0.0
         solver = ""
         pieces = None
@@ -482,12 +486,7 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
             valid = h + k
         needs = nz > 0 and (m > 0 or (k > 0 and bool((Cx_all[h : h + k] > d).any())))
         if needs:
-            keep = np.ones(h, dtype=bool)
-            if h:
-                HN = held_C if N is None else held_C @ N
-                keep = np.sqrt(np.einsum("ij,ij->i", HN, HN)) > drop_all[:h]
-            n_held = int(np.count_nonzero(keep))
-            n_drop = h - n_held
+            keep = None  # held rows that still touch a free variable (the drop test), when needed
             tol_used = opts.hold_tolerance
             z = dx = None
             Cx_new = None  # C x_new, when already known
@@ -518,10 +517,13 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
                     q = sv.size
                     z = -(Vt[:q].T @ ((sv / (sv * sv + opts.sigma)) * (U[:, :q].T @ res)))
                 dx = z if N is None else N @ z
-                if n_held:
+                if h:
                     Cx_new = held_C @ (x + dx)  # k = 0: the held rows only
                     scale = np.maximum(1.0, np.abs(held_bound))
-                    over = keep & (Cx_new > held_bound + opts.hold_tolerance * scale)
+                    over = Cx_new > held_bound + opts.hold_tolerance * scale
+                    if over.any():
+                        keep = _drop_test(C_all, h, N, drops, opts)
+                        over &= keep  # a dropped row does not count (the QP leaves it out)
                     if over.any():
                         z = dx = Cx_new = None
                         seed = over
@@ -530,6 +532,8 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
                 if z is not None:
                     solver = "closed form"
             if z is None:
+                if keep is None:
+                    keep = _drop_test(C_all, h, N, drops, opts)
                 Nf = np.eye(nb) if N is None else N
                 if opts.fast_paths:
                     eq_only = (AN, res) if AN is not None else None
@@ -544,21 +548,16 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
             if Cx_new is None:
                 Cx_new = C_all[: h + k] @ x_new
             step = math.sqrt(float(dx @ dx))
-            # What this step may cost the higher levels (see LevelReport.drift_bound):
-            for j in eq_held:
-                eq_allow[j] += opts.tau * step
-            if n_drop:
-                row_allow[:h][~keep] += opts.drop_tolerance * held_norm[~keep] * step
-            if n_held:
+            if h:
                 if scale is None:
                     scale = np.maximum(1.0, np.abs(held_bound))
-                allowed = np.where(keep, (tol_used + 1e-7) * scale, 0.0)
-                row_allow[:h] += allowed
-                if not checked:  # (a checked row is within tol * scale < allowed)
+                if not checked:  # the answer of a QP: check it against the held rows' bounds
+                    allowed = np.where(keep, (tol_used + 1e-7) * scale, 0.0)
                     excess = Cx_new[:h] - held_bound
                     worst = int(np.argmax(np.where(keep, excess - allowed, -np.inf)))
                     if excess[worst] > allowed[worst]:
                         _priority_lost(i, worst, excess[worst], allowed[worst], held_of, cols, opts)
+            steps.append((i, h, keep, N, scale, tol_used, step, len(eq_held)))
             x = x_new
             Cx_all[: h + k] = Cx_new
             valid = h + k
@@ -590,13 +589,55 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
             out.x_global[i][cols] = x
         out.rank[i] += rank
         out.nullspace_dim[i] += nz_after
-        out.held[i] += n_held
-        out.dropped[i] += n_drop
         out.tol[i] = max(out.tol[i], tol_used)
         out.solver(i, (solver,))
         out.time[i] += time.perf_counter() - t0
-    # drift bound of each level (see LevelReport.drift_bound); blocks combine as an l2 norm
-    bound = eq_allow.copy()
+    out.pending.append(partial(_settle_one, out, steps, C_all, drops, eq_held, held_of, len(levels), opts))
+
+
+def _drop_test(C_all, h: int, N, drops: list, opts: _Options) -> np.ndarray:
+    """(h,) the held rows ``c`` with ``||c N|| > drop_tolerance ||c||`` (kept in the level QP)."""
+    if not h:
+        return np.ones(0, dtype=bool)
+    HN = C_all[:h] if N is None else C_all[:h] @ N
+    return np.sqrt(np.einsum("ij,ij->i", HN, HN)) > _row_norms(C_all, drops, opts)[1][:h]
+
+
+def _row_norms(C_all, drops: list, opts: _Options) -> tuple[np.ndarray, np.ndarray]:
+    """``||c||`` of every stacked inequality row and its drop limit ``drop_tolerance ||c||``, computed once."""
+    if not drops:
+        norm = np.sqrt(np.einsum("ij,ij->i", C_all, C_all))
+        drops.append((norm, opts.drop_tolerance * np.maximum(norm, 1e-300)))
+    return drops[0]
+
+
+def _settle_one(out: _Record, steps, C_all, drops, eq_held, held_of, L: int, opts: _Options) -> None:
+    """Held and dropped rows per level and the drift bounds of one block solved by :func:`_solve_one`.
+
+    Diagnostics, computed when the reports are first read, from what each step recorded: a
+    step ``dx`` after an equality level may cost it ``tau ||dx||``; a held row, the margin it
+    was held with (``(tol + 1e-7) max(1, |bound|)``), or ``drop_tolerance ||c|| ||dx||`` while
+    dropped. The drop test is the solver's own (:func:`_drop_test`, same arrays), so the counts
+    are those of the QPs that ran. Blocks combine the bounds as an l2 norm.
+    """
+    row_allow = np.zeros(C_all.shape[0])
+    eq_allow = np.zeros(L)
+    for i, h, keep, N, scale, tol_used, step, n_eq in steps:
+        for j in eq_held[:n_eq]:
+            eq_allow[j] += opts.tau * step
+        if not h:
+            continue
+        if keep is None:
+            keep = _drop_test(C_all, h, N, drops, opts)
+        n_held = int(np.count_nonzero(keep))
+        if n_held < h:
+            norm = _row_norms(C_all, drops, opts)[0][:h]
+            row_allow[:h][~keep] += opts.drop_tolerance * norm[~keep] * step
+        if n_held:
+            row_allow[:h] += np.where(keep, (tol_used + 1e-7) * scale, 0.0)
+        out.held[i] += n_held
+        out.dropped[i] += h - n_held
+    bound = eq_allow
     for lvl, lo, hi in held_of:
         seg = row_allow[lo:hi]
         bound[lvl] += math.sqrt(float(seg @ seg))
