@@ -551,7 +551,9 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
             if h:
                 if scale is None:
                     scale = np.maximum(1.0, np.abs(held_bound))
-                if not checked:  # the answer of a QP: check it against the held rows' bounds
+                if not checked and keep is None:
+                    keep = _drop_test(C_all, h, N, drops, opts)
+                if not checked and keep.any():  # the answer of a QP: check it against the held rows' bounds
                     allowed = np.where(keep, (tol_used + 1e-7) * scale, 0.0)
                     excess = Cx_new[:h] - held_bound
                     worst = int(np.argmax(np.where(keep, excess - allowed, -np.inf)))

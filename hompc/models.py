@@ -101,6 +101,8 @@ class _ModelFunctions:
         if terms is None:
             outs = self.linearise(np.zeros(self.ns), np.zeros(self.nu), dt)
             terms = tuple(np.array(o, dtype=float) for o in outs)
+            for t in terms:
+                t.setflags(write=False)  # shared by every step (and by the row caches keyed on them)
             c, A, B, v0, Vs, Vu = terms
             terms = (c.reshape(-1), A, B, v0.reshape(-1), Vs.reshape(-1, self.ns), Vu.reshape(-1, self.nu))
             self._affine_terms[dt] = terms

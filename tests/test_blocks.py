@@ -10,7 +10,7 @@ import warnings
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from hompc import Task, solve_hierarchical
@@ -50,6 +50,17 @@ def _block_residuals(sol, tasks, part, level):
 
 
 @given(specs, st.integers(1, 4), st.lists(specs, max_size=2), st.integers(0, 2**31 - 1))
+# found by the explore profile: every held row of a level dropped (||c N|| = 0) and the QP's answer
+# 4e-16 above one of them; a dropped row is not checked against its bound (it cannot move)
+@example(
+    spec=Spec(n=1, kinds=("eq", "eq"), seed=0),
+    copies=1,
+    others=[
+        Spec(n=2, kinds=("rank_deficient", "both"), seed=639),
+        Spec(n=3, kinds=("rank_deficient", "eq", "eq"), seed=4128),
+    ],
+    seed=0,
+)
 def test_split_equals_each_block_alone_and_the_whole(spec, copies, others, seed):
     hierarchies = _copies(spec, copies, seed) + [build(s) for s in others]
     tasks, parts = block_diagonal(hierarchies, seed)

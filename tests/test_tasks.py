@@ -392,3 +392,37 @@ def test_coverage_targets_are_the_voronoi_centroids_of_the_measured_positions(fl
         for k in range(1, NC + 1):
             x[point.layout.position_columns[i, k]] = task.centroids[a] - point.positions[i, k]
     np.testing.assert_allclose(rows.A @ x - rows.b, 0.0, atol=1e-12)
+
+
+@pytest.mark.parametrize("model", [Omnidirectional(), Unicycle()])
+def test_constant_rows_of_affine_models_are_reused_and_equal_a_fresh_build(model):
+    """Dynamics and centroid rows of an affine model are built once per layout; others every step."""
+    from hompc.tasks.base import constant_matrix
+
+    fleet = [model, type(model)(), type(model)()]
+    lay = Layout(fleet, NC)
+    rng = np.random.default_rng(3)
+    dyn, cen = Dynamics(), CentroidVelocity((0.5, 0.2))
+    built = []
+    for _ in range(3):
+        states = [rng.uniform(-2, 2, m.n_states) for m in fleet]
+        inputs = [rng.uniform(-1, 1, (NC, m.n_inputs)) for m in fleet]
+        point = LinearisationPoint.rollout(lay, states, inputs, DT)
+        rows = [dyn.rows(point), cen.rows(point)]
+        # a fresh task object has an empty cache: its rows are built from this step's Jacobians
+        fresh = [Dynamics().rows(point), CentroidVelocity((0.5, 0.2)).rows(point)]
+        for r, f in zip(rows, fresh):
+            np.testing.assert_array_equal(r.A, f.A)
+            np.testing.assert_array_equal(r.b, f.b)
+        built.append([r.A for r in rows])
+    affine = model.functions.affine
+    assert affine == isinstance(model, Omnidirectional)
+    for k in range(2):
+        assert (built[1][k] is built[0][k]) == affine and (built[2][k] is built[0][k]) == affine
+    # a writeable source (or one viewing writeable data) is never reused
+    cache: dict = {}
+    base = np.ones(4)
+    view = base[:2]
+    view.setflags(write=False)
+    assert constant_matrix(cache, "A", (view,), lambda: 1)[1] is False
+    assert constant_matrix(cache, "A", (view,), lambda: 2) == (2, False)

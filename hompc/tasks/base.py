@@ -407,6 +407,33 @@ def cached(cache: dict, key, build: Callable[[], object]):
         return value
 
 
+def constant_matrix(cache: dict, key, sources: tuple, build: Callable[[], object]):
+    """``build()``, reused while it is built from the very same read-only ``sources``.
+
+    For rows whose coefficients are model Jacobians that do not depend on the state or
+    input (affine models: :meth:`hompc.models._ModelFunctions.affine_jacobians` hands out
+    the same read-only arrays at every step). The cache keeps the sources alive, so an
+    identical object is the same data; a source that is writeable (a Jacobian computed
+    for this step) is never reused. Returns ``(matrix, reused)``.
+    """
+    hit = cache.get(key)
+    if hit is not None and len(hit[0]) == len(sources) and all(a is b for a, b in zip(hit[0], sources)):
+        return hit[1], True
+    value = build()
+    if all(not _writeable(a) for a in sources):
+        cache[key] = (sources, value)
+    return value, False
+
+
+def _writeable(arr: np.ndarray) -> bool:
+    """True if ``arr`` or any array it views can be written."""
+    while isinstance(arr, np.ndarray):
+        if arr.flags.writeable:
+            return True
+        arr = arr.base
+    return False
+
+
 def selected_groups(point, selected: np.ndarray):
     """Yield ``(group point, slots, robots)`` for every robot-type group with selected robots.
 

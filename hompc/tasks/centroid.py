@@ -7,7 +7,7 @@ import numpy as np
 from hompc.errors import TaskError
 from hompc.linearisation import LinearisationPoint
 from hompc.task import Task
-from hompc.tasks.base import FleetTask, Scatter, cached, group_selection, rows_task
+from hompc.tasks.base import FleetTask, Scatter, cached, constant_matrix, group_selection, rows_task
 
 __all__ = ["CentroidVelocity"]
 
@@ -44,14 +44,20 @@ class CentroidVelocity(FleetTask):
 
     def rows(self, point: LinearisationPoint) -> Task:
         lay = point.layout
-        pattern, groups, m, index = cached(self.cache(lay), "rows", lambda: self._structure(lay))
+        cache = self.cache(lay)
+        pattern, groups, m, index = cached(cache, "rows", lambda: self._structure(lay))
+        sources = tuple(a for g, _ in groups for a in (point.groups[g].velocity_ds, point.groups[g].velocity_du))
+        A, reused = constant_matrix(cache, "A", sources, lambda: self._matrix(point, pattern, groups, m))
+        mean_v = np.add.reduce(point.velocities[index], axis=0) / m  # (q, 2)
+        return rows_task(self.name, lay.n, A=A, b=(self.velocity[None] - mean_v).ravel(), fixed=reused)
+
+    @staticmethod
+    def _matrix(point, pattern, groups, m: int):
         values = []
         for g, group_index in groups:
             gp = point.groups[g]
             values += [(gp.velocity_ds[group_index] / m).ravel(), (gp.velocity_du[group_index] / m).ravel()]
-        A = pattern(np.concatenate(values))
-        mean_v = point.velocities[index].mean(axis=0)  # (q, 2)
-        return rows_task(self.name, lay.n, A=A, b=(self.velocity[None] - mean_v).ravel())
+        return pattern(np.concatenate(values))
 
     def _structure(self, lay):
         """Scatter pattern of the rows; per type the index of the selected (robot, step) Jacobians.

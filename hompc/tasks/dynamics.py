@@ -6,7 +6,7 @@ import numpy as np
 
 from hompc.linearisation import LinearisationPoint
 from hompc.task import Task
-from hompc.tasks.base import FleetTask, Scatter, cached, group_selection, rows_task
+from hompc.tasks.base import FleetTask, Scatter, cached, constant_matrix, group_selection, rows_task
 
 __all__ = ["Dynamics"]
 
@@ -34,18 +34,26 @@ class Dynamics(FleetTask):
 
     def rows(self, point: LinearisationPoint) -> Task:
         lay = point.layout
-        pattern, groups = cached(self.cache(lay), "rows", lambda: self._structure(lay))
+        cache = self.cache(lay)
+        pattern, groups = cached(cache, "rows", lambda: self._structure(lay))
         if not groups:
             return self.empty(lay)
-        values, targets = [], []
+        sources = tuple(a for g, _, _ in groups for a in (point.groups[g].A, point.groups[g].B))
+        A, reused = constant_matrix(cache, "A", sources, lambda: self._matrix(point, pattern, groups))
+        targets = [
+            (point.groups[g].defects if slots is None else point.groups[g].defects[slots]).reshape(-1)
+            for g, slots, _ in groups
+        ]
+        return rows_task(self.name, lay.n, A=A, b=np.concatenate(targets), fixed=reused)
+
+    @staticmethod
+    def _matrix(point, pattern, groups):
+        values = []
         for g, slots, ones in groups:
             gp = point.groups[g]
             A, B = (gp.A, gp.B) if slots is None else (gp.A[slots], gp.B[slots])
-            defects = gp.defects if slots is None else gp.defects[slots]
             values += [ones, -A.ravel(), -B.ravel()]
-            targets.append(defects.reshape(-1))
-        A = pattern(np.concatenate(values))
-        return rows_task(self.name, lay.n, A=A, b=np.concatenate(targets))
+        return pattern(np.concatenate(values))
 
     def _structure(self, lay):
         """One scatter pattern for the rows of every selected robot, type by type, and the per-type slots.
