@@ -459,6 +459,7 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
     off = list(accumulate((lev[2].shape[0] for lev in levels), initial=0))
     C_all = np.vstack([lev[2] for lev in levels]) if off[-1] else np.zeros((0, nb))
     drops: list[np.ndarray] = []  # ||c N|| at most drops[0] (per row): dropped; computed when first needed
+    prods = _HeldProducts(C_all)  # C_all @ N for the drop test and the QPs
     # C x at the current x for the first `valid` rows; every product's shape depends only on the
     # levels solved so far, so a hierarchy and its prefix compute the prefix bit for bit alike
     Cx_all = np.zeros(off[-1])
@@ -522,7 +523,7 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
                     scale = np.maximum(1.0, np.abs(held_bound))
                     over = Cx_new > held_bound + opts.hold_tolerance * scale
                     if over.any():
-                        keep = _drop_test(C_all, h, N, drops, opts)
+                        keep = _drop_test(C_all, h, N, drops, opts, prods)
                         over &= keep  # a dropped row does not count (the QP leaves it out)
                     if over.any():
                         z = dx = Cx_new = None
@@ -533,12 +534,13 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
                     solver = "closed form"
             if z is None:
                 if keep is None:
-                    keep = _drop_test(C_all, h, N, drops, opts)
+                    keep = _drop_test(C_all, h, N, drops, opts, prods)
                 Nf = np.eye(nb) if N is None else N
                 if opts.fast_paths:
                     eq_only = (AN, res) if AN is not None else None
+                    held_N = prods.rows(h, N) if N is not None else None
                     z, tol_used, solver = _level_qp_relaxed(
-                        i, A, b, C, d, x, Nf, held_C, held_bound, keep, opts, seed, eq_only, Cx_all[:h]
+                        i, A, b, C, d, x, Nf, held_C, held_bound, keep, opts, seed, eq_only, Cx_all[:h], held_N
                     )
                 else:
                     z, tol_used, solver = _level_qp(i, A, b, C, d, x, Nf, held_C, held_bound, keep, opts)
@@ -552,7 +554,7 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
                 if scale is None:
                     scale = np.maximum(1.0, np.abs(held_bound))
                 if not checked and keep is None:
-                    keep = _drop_test(C_all, h, N, drops, opts)
+                    keep = _drop_test(C_all, h, N, drops, opts, prods)
                 if not checked and keep.any():  # the answer of a QP: check it against the held rows' bounds
                     allowed = np.where(keep, (tol_used + 1e-7) * scale, 0.0)
                     excess = Cx_new[:h] - held_bound
@@ -583,6 +585,7 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
                 rank = int(np.count_nonzero(svd[1] > opts.tau))
                 V = svd[2][rank:].T
             N = V if N is None else N @ V
+            prods.moved(V, N)
             eq_held.append(i)
         nz_after = nb if N is None else N.shape[1]
         if cols is None:
@@ -597,12 +600,56 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
     out.pending.append(partial(_settle_one, out, steps, C_all, drops, eq_held, held_of, len(levels), opts))
 
 
-def _drop_test(C_all, h: int, N, drops: list, opts: _Options) -> np.ndarray:
-    """(h,) the held rows ``c`` with ``||c N|| > drop_tolerance ||c||`` (kept in the level QP)."""
+def _drop_test(C_all, h: int, N, drops: list, opts: _Options, prods: _HeldProducts | None = None) -> np.ndarray:
+    """(h,) the held rows ``c`` with ``||c N|| > drop_tolerance ||c||`` (kept in the level QP).
+
+    ``C N`` comes from ``prods`` when given (updated along the null-space chain), else directly.
+    """
     if not h:
         return np.ones(0, dtype=bool)
-    HN = C_all[:h] if N is None else C_all[:h] @ N
+    if prods is not None:
+        HN = prods.rows(h, N)
+    else:
+        HN = C_all[:h] if N is None else C_all[:h] @ N
     return np.sqrt(np.einsum("ij,ij->i", HN, HN)) > _row_norms(C_all, drops, opts)[1][:h]
+
+
+class _HeldProducts:
+    """``C_all[:rows] @ N`` for the current null-space basis ``N``, kept along its updates.
+
+    ``N_p = N_{p-1} V_p`` (eq. 5), so ``C N_p = (C N_{p-1}) V_p``: a product with the small
+    ``V_p`` instead of the tall ``N_p``. The updates are applied when the product is next
+    needed; rows held later are multiplied by ``N`` when they first are. Every shape depends
+    on the levels solved so far only (a hierarchy and its prefix compute alike).
+    """
+
+    def __init__(self, C_all: np.ndarray) -> None:
+        self.C = C_all
+        self.CN = None  # C_all[:len] @ self.N
+        self.N = None
+        self.chain: list[np.ndarray] = []  # the V_p since self.CN was last brought up to date
+        self.target = None  # the N the chain leads to
+
+    def moved(self, V: np.ndarray, N_new: np.ndarray) -> None:
+        """``N`` became ``N_new = N V``."""
+        if self.CN is not None:
+            self.chain.append(V)
+            self.target = N_new
+
+    def rows(self, h: int, N) -> np.ndarray:
+        """``C_all[:h] @ N``."""
+        if N is None:
+            return self.C[:h]
+        if self.CN is not None and self.chain and self.target is N:
+            for V in self.chain:
+                self.CN = self.CN @ V
+            self.N = N
+        self.chain = []
+        if self.CN is None or self.N is not N:
+            self.CN, self.N = self.C[:h] @ N, N
+        elif self.CN.shape[0] < h:
+            self.CN = np.vstack([self.CN, self.C[self.CN.shape[0] : h] @ N])
+        return self.CN[:h]
 
 
 def _row_norms(C_all, drops: list, opts: _Options) -> tuple[np.ndarray, np.ndarray]:
@@ -1099,7 +1146,7 @@ RELAXED_ROUNDS = 4
 
 
 def _level_qp_relaxed(
-    i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts: _Options, seed=None, eq_only=None, held_x=None
+    i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts: _Options, seed=None, eq_only=None, held_x=None, held_N=None
 ):
     """The level QP (8) by constraint generation: the same optimum from a few of its rows.
 
@@ -1114,10 +1161,10 @@ def _level_qp_relaxed(
     of the full QP, not just one of them. After ``RELAXED_ROUNDS`` rounds, or when a
     round fails, the full QP is solved (the reference path, :func:`_level_qp`).
 
-    ``held_x`` is ``held_C x_bar`` when the caller has it. ``eq_only = (A N, A x_bar - b)``
-    for a level of equalities already multiplied out by the closed form: with the quadprog
-    backend the rounds then call quadprog on eqs. (9)-(12) directly (no slack block,
-    :func:`_quadprog_eq_level`).
+    ``held_x`` is ``held_C x_bar`` and ``held_N`` is ``held_C N`` when the caller has them.
+    ``eq_only = (A N, A x_bar - b)`` for a level of equalities already multiplied out by the
+    closed form: with the quadprog backend the rounds then call quadprog on eqs. (9)-(12)
+    directly (no slack block, :func:`_quadprog_eq_level`).
 
     Returns ``(z, hold tolerance used, solver name)``.
     """
@@ -1125,6 +1172,8 @@ def _level_qp_relaxed(
     scale = np.maximum(1.0, np.abs(held_bound))
     if held_x is None:
         held_x = held_C @ x_bar
+    if held_N is None:
+        held_N = held_C @ N
     work_h = keep & (held_x >= held_bound - opts.hold_tolerance * scale)
     if seed is not None:
         work_h |= seed
@@ -1136,7 +1185,7 @@ def _level_qp_relaxed(
         if direct:
             tol_used, solver = opts.hold_tolerance, "quadprog"
             z = _quadprog_eq_level(
-                *eq_only, N, held_C[work_h], held_bound[work_h] + tol_used * scale[work_h], held_x[work_h], opts.sigma
+                *eq_only, held_N[work_h], held_bound[work_h] + tol_used * scale[work_h], held_x[work_h], opts.sigma
             )
             if z is None:
                 break  # quadprog refused: the full QP decides, with its retry ladder
@@ -1147,9 +1196,8 @@ def _level_qp_relaxed(
                 )
             except SolverError:
                 break  # the full QP decides (and reports, if it fails too)
-        x_new = x_bar + N @ z
-        add_h = keep & ~work_h & (held_C @ x_new > held_bound + tol_used * scale)
-        add_c = ~work_c & (C @ x_new > d)
+        add_h = keep & ~work_h & (held_x + held_N @ z > held_bound + tol_used * scale)
+        add_c = ~work_c & (C @ (x_bar + N @ z) > d)
         if not (add_h.any() or add_c.any()):
             return z, tol_used, solver
         work_h |= add_h
@@ -1157,20 +1205,20 @@ def _level_qp_relaxed(
     return _level_qp(i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts)
 
 
-def _quadprog_eq_level(AN, res, N, W, lim, Wx, sigma: float):
+def _quadprog_eq_level(AN, res, WN, lim, Wx, sigma: float):
     """quadprog on the QP (8) of an equality level: eqs. (9)-(12) without the slack block.
 
     ``min 1/2 ||AN z + res||^2 + sigma/2 ||z||^2`` s.t. ``W (x_bar + N z) <= lim``, with
-    ``Wx = W x_bar``. Returns ``z``, or ``None`` when quadprog rejects the problem.
+    ``WN = W N`` and ``Wx = W x_bar``. Returns ``z``, or ``None`` when quadprog rejects the problem.
     """
     Q = AN.T @ AN
     Q.flat[:: Q.shape[0] + 1] += sigma
     p = AN.T @ res
     try:
-        if W.shape[0] == 0:
+        if WN.shape[0] == 0:
             z = quadprog.solve_qp(Q, -p)[0]
         else:
-            z = quadprog.solve_qp(Q, -p, np.ascontiguousarray(-(W @ N).T), Wx - lim, 0)[0]
+            z = quadprog.solve_qp(Q, -p, np.ascontiguousarray(-WN.T), Wx - lim, 0)[0]
     except ValueError:
         return None
     return z if np.isfinite(z).all() else None

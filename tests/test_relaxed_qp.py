@@ -71,9 +71,9 @@ def test_rows_the_first_answer_violates_join_the_working_set(backend, monkeypatc
             rounds.append(held_C[keep].tolist())
         return general(i, A, b, C, d, x, N, held_C, held_bound, keep, opts)
 
-    def spy_direct(AN, res, N, W, lim, Wx, sigma):
-        rounds.append(W.tolist())
-        return direct(AN, res, N, W, lim, Wx, sigma)
+    def spy_direct(AN, res, WN, lim, Wx, sigma):
+        rounds.append(WN.tolist())  # W N = W here: no equality level above, N = I
+        return direct(AN, res, WN, lim, Wx, sigma)
 
     monkeypatch.setattr(hqp, "_level_qp", spy_general)
     monkeypatch.setattr(hqp, "_quadprog_eq_level", spy_direct)
