@@ -715,20 +715,17 @@ def _blockwise_first_level(A, b, x, opts: _Options):
     Returns ``(z, (N, rank))``, or ``None`` when the rows do not split.
     """
     n = A.shape[1]
-    key = (A.shape, opts.tau)
-    hit = _FIRST_LEVEL.get(key)
-    if hit is not None and np.array_equal(hit[0], A):
-        factors, N, rank = hit[1:]
+    key = ("blocks", A.shape, opts.tau)
+    hit = _first_level_hit(key, A)
+    if hit is not None:
+        factors, N, rank = hit
     else:
         blocks = find_blocks([Task._trusted(A, b, np.zeros((0, n)), np.zeros(0), "")])
         if blocks is None:
             return None
         factors, N, rank = _factor_blocks(blocks, n, opts.tau)
-        if A.size <= FIRST_LEVEL_CACHE_MAX:
-            N.setflags(write=False)  # shared with later calls: nothing may change it in place
-            if len(_FIRST_LEVEL) >= 8:
-                _FIRST_LEVEL.pop(next(iter(_FIRST_LEVEL)))
-            _FIRST_LEVEL[key] = (A.copy(), factors, N, rank)
+        N.setflags(write=False)  # shared with later calls: nothing may change it in place
+        _first_level_keep(key, A, (factors, N, rank))
     z = np.zeros(n)
     residual = A @ x - b
     for cols, rows, U, s, Vt in factors:
@@ -740,7 +737,24 @@ def _blockwise_first_level(A, b, x, opts: _Options):
 
 
 _FIRST_LEVEL: dict = {}
-"""The last first-level factorisation per shape and ``tau``: ``(A, factors, N, rank)``."""
+"""The last first-level factorisation per kind, shape and ``tau``: ``(A, factors)``."""
+
+
+def _first_level_hit(key, A: np.ndarray):
+    """The factors kept for ``key`` if they were computed from a matrix equal to ``A``, else ``None``."""
+    hit = _FIRST_LEVEL.get(key)
+    if hit is not None and np.array_equal(hit[0], A):
+        return hit[1]
+    return None
+
+
+def _first_level_keep(key, A: np.ndarray, factors) -> None:
+    """Keep ``factors`` of ``A`` for the next call (at most 8 entries; matrices up to ``FIRST_LEVEL_CACHE_MAX``)."""
+    if A.size <= FIRST_LEVEL_CACHE_MAX:
+        if len(_FIRST_LEVEL) >= 8:
+            _FIRST_LEVEL.pop(next(iter(_FIRST_LEVEL)))
+        _FIRST_LEVEL[key] = (A.copy(), factors)
+
 
 FIRST_LEVEL_CACHE_MAX = 1 << 21
 """Largest first-level matrix (entries) whose factorisation is kept for the next call (16 MB)."""
@@ -941,7 +955,10 @@ def _run(group, members: np.ndarray, start: int, st: dict, opts: _Options, out: 
                 # squares, solved in closed form from the SVD of A_p N_{p-1} (kept for eq. 6). If
                 # that point also satisfies the held rows it is the QP's optimum; otherwise the
                 # backend solves the level.
-                svd = np.linalg.svd(np.matmul(A, N), full_matrices=True)
+                if i == 0:  # N = I: the factors of the first level's matrix, reused while it is unchanged
+                    svd = _first_level_svd_batch(A, opts.tau)
+                else:
+                    svd = np.linalg.svd(np.matmul(A, N), full_matrices=True)
                 U, sv, Vt = svd
                 r = _mv(A, x) - b
                 q = sv.shape[1]
@@ -1032,6 +1049,23 @@ def _run(group, members: np.ndarray, start: int, st: dict, opts: _Options, out: 
     for j in eq_held:
         bound[:, j] += eq_allow[:, j]
     out.bound_sq += np.sum(bound * bound, axis=0)
+
+
+def _first_level_svd_batch(A: np.ndarray, tau: float):
+    """``np.linalg.svd(A)`` of a stack of first-level matrices (B, m, n), reused while ``A`` is unchanged.
+
+    As :func:`_blockwise_first_level` for one block: the dynamics of a linear model are the
+    same at every MPC step, so the factors are the same numbers; compared entry by entry,
+    kept up to ``FIRST_LEVEL_CACHE_MAX`` entries, handed out read-only.
+    """
+    key = ("batch", A.shape, tau)
+    svd = _first_level_hit(key, A)
+    if svd is None:
+        svd = np.linalg.svd(A, full_matrices=True)
+        for f in svd:
+            f.setflags(write=False)
+        _first_level_keep(key, A, svd)
+    return svd
 
 
 def _quadprog_batch(todo, A, b, C, d, x, N, held_C, held_bound, keep, opts: _Options, z, solvers) -> np.ndarray:

@@ -285,11 +285,44 @@ def test_first_level_factors_are_reused_only_for_the_same_rows():
     first = solve_hierarchical(levels(A1))
     again = solve_hierarchical(levels(A1.copy()))
     np.testing.assert_array_equal(first.x, again.x)
-    cached = hqp._FIRST_LEVEL[(A1.shape, 1e-6)]
-    assert not cached[2].flags.writeable  # the shared null-space basis cannot be changed in place
+    _, (_, N, _) = hqp._FIRST_LEVEL[("blocks", A1.shape, 1e-6)]
+    assert not N.flags.writeable  # the shared null-space basis cannot be changed in place
     A2 = A1.copy()
     A2[0, 0] += 1.0
     changed = solve_hierarchical(levels(A2))
+    fresh = solve_hierarchical(levels(A2), split=False, fast_paths=False)
+    assert level_disagreement(changed, fresh) <= 1e-8
+    assert not np.allclose(changed.x, first.x)
+
+
+def test_batched_first_level_factors_are_reused_only_for_the_same_rows(monkeypatch):
+    """Equal independent blocks (batched): their first level is factorised once per distinct stack."""
+    import hompc.hqp as hqp
+
+    rng = np.random.default_rng(6)
+    svds = []
+    real_svd = np.linalg.svd
+    monkeypatch.setattr(hqp.np.linalg, "svd", lambda M, **kw: svds.append(M.shape) or real_svd(M, **kw))
+
+    def levels(A1):
+        goal = np.kron(np.eye(6), np.ones((1, 4)))  # one row per block, no coupling
+        box = np.vstack([np.eye(24), -np.eye(24)])
+        return [
+            Task(A=A1, b=np.arange(12.0), name="dyn"),
+            Task(C=box, d=np.full(48, 0.3), name="box"),
+            Task(A=goal, b=np.arange(6.0), name="goal"),
+        ]
+
+    A1 = np.kron(np.eye(6), rng.normal(size=(2, 4)))  # six equal-shape blocks of 2 x 4
+    first = solve_hierarchical(levels(A1), split=True)
+    assert first.blocks == 6
+    n_first = len(svds)
+    again = solve_hierarchical(levels(A1.copy()), split=True)
+    np.testing.assert_array_equal(first.x, again.x)
+    assert len(svds) - n_first == n_first - 1  # the first level's batched SVD was reused
+    A2 = A1.copy()
+    A2[0, 0] += 1.0
+    changed = solve_hierarchical(levels(A2), split=True)
     fresh = solve_hierarchical(levels(A2), split=False, fast_paths=False)
     assert level_disagreement(changed, fresh) <= 1e-8
     assert not np.allclose(changed.x, first.x)
