@@ -129,6 +129,10 @@ def test_blocks_of_equal_shape_are_batched_and_ranks_may_differ():
     for a, b in zip(split.levels, whole.levels):
         np.testing.assert_allclose(a.x_global, b.x_global, atol=1e-9)
         assert a.held_rows == b.held_rows and a.dropped_rows == b.dropped_rows
+        # the whole step moves every block, so its bound also counts the held rows of blocks whose
+        # own level had nothing to do: never below the split's (per-block l2 norms combined)
+        assert a.drift_bound <= b.drift_bound * (1 + 1e-12)
+    assert any(r.drift_bound > 0 for r in whole.levels)
     ref = solve_hierarchical(tasks, backend="cvxpy", fast_paths=False, split=False)
     assert level_disagreement(split, ref) <= 1e-6
 

@@ -217,3 +217,32 @@ def test_weighted_rejects_bad_weights():
         solve_weighted([t], [0.0])
     with pytest.raises(TaskError, match="1 tasks but 2 weights"):
         solve_weighted([t], [1.0, 2.0])
+
+
+def test_reports_read_late_equal_reports_read_at_once():
+    """Reports are built on first read: solving other hierarchies in between changes nothing in them."""
+    from hompc.random_tasks import Spec, build
+
+    first = build(Spec(n=6, kinds=("ineq", "rank_deficient", "both", "eq"), seed=11))
+    other = build(Spec(n=6, kinds=("ineq", "rank_deficient", "both", "eq"), seed=12))
+
+    def fields(sol):
+        return [
+            (
+                r.rank,
+                r.nullspace_dim,
+                r.held_rows,
+                r.dropped_rows,
+                r.drift_bound,
+                r.solver,
+                r.eq_residual,
+                r.slack.tolist(),
+            )
+            for r in sol.levels
+        ]
+
+    late = solve_hierarchical(first)
+    for _ in range(3):
+        fields(solve_hierarchical(other))
+    assert fields(late) == fields(solve_hierarchical(first))
+    late.check_priority()
