@@ -426,3 +426,23 @@ def test_constant_rows_of_affine_models_are_reused_and_equal_a_fresh_build(model
     view.setflags(write=False)
     assert constant_matrix(cache, "A", (view,), lambda: 1)[1] is False
     assert constant_matrix(cache, "A", (view,), lambda: 2) == (2, False)
+
+
+def test_selections_cannot_change_in_place_behind_the_caches(fleet, point):
+    """A selection is kept as a read-only copy: editing the caller's list changes nothing, editing
+    the task's copy raises, and assigning a new selection gives the new rows."""
+    chosen = [0, 1]
+    task = CentroidVelocity((1.0, 0.0), robots=chosen, steps=[0, 1])
+    before = task.rows(point).A.copy()
+    chosen.append(2)  # the caller's list: not the task's selection
+    np.testing.assert_array_equal(task.rows(point).A, before)
+    with pytest.raises(ValueError, match="read-only"):
+        task.robots[0] = 3
+    task.robots = [0, 1, 2]
+    np.testing.assert_array_equal(
+        task.rows(point).A, CentroidVelocity((1.0, 0.0), robots=[0, 1, 2], steps=[0, 1]).rows(point).A
+    )
+    assert "robots=[0, 1, 2]" in repr(task)
+    pairs = CollisionAvoidance(0.5, pairs=[(0, 1)])
+    with pytest.raises(ValueError, match="read-only"):
+        pairs.pairs[0, 0] = 2

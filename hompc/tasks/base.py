@@ -29,7 +29,8 @@ Speed: the index arrays of a task's rows depend only on the layout and the
 selection, so tasks keep them (and constant matrices) in a per-task cache
 (:meth:`FleetTask.cache`) that is dropped when the layout changes, and
 resolved selections are cached per fleet and horizon (dropped when
-``robots`` or ``steps`` is assigned). The rows are then built with
+``robots`` or ``steps`` is assigned; tasks keep selections as read-only copies,
+so they cannot change in place behind the caches). The rows are then built with
 :meth:`Task._rows <hompc.task.Task>` through :func:`rows_task`, which skips
 the shape checks (the task code guarantees the shapes) but still rejects
 non-finite values with the usual :class:`~hompc.errors.TaskError`.
@@ -103,26 +104,28 @@ class FleetTask:
     # -- selection -------------------------------------------------------------------
     @property
     def robots(self):
-        """The robot selection as given (see module docstring); assigning it drops the caches."""
+        """The robot selection (see module docstring): ``None``, a type name, or a read-only array
+        copy of the indices given. Assigning it drops the caches; it cannot change in place."""
         return self._robots
 
     @robots.setter
     def robots(self, value) -> None:
-        self._robots = value
+        self._robots = frozen_selection(value)
         self.clear_cache()
 
     @property
     def steps(self):
-        """The step selection as given (see module docstring); assigning it drops the caches."""
+        """The step selection: ``None`` or a read-only array copy of the steps given.
+        Assigning it drops the caches; it cannot change in place."""
         return self._steps
 
     @steps.setter
     def steps(self, value) -> None:
-        self._steps = value
+        self._steps = frozen_selection(value)
         self.clear_cache()
 
     def clear_cache(self) -> None:
-        """Forget cached selections and row structures (call after changing a selection in place)."""
+        """Forget cached selections and row structures (done whenever a selection is assigned)."""
         self._robot_sel = None
         self._step_sel = None
         self._row_cache = None
@@ -192,7 +195,21 @@ class FleetTask:
         return Task._rows(self.name, layout.n)
 
     def __repr__(self) -> str:
-        return f"{type(self).__name__}(name={self.name!r}, robots={self.robots!r}, steps={self.steps!r})"
+        def shown(sel):
+            return sel.tolist() if isinstance(sel, np.ndarray) else sel
+
+        return f"{type(self).__name__}(name={self.name!r}, robots={shown(self.robots)!r}, steps={shown(self.steps)!r})"
+
+
+def frozen_selection(value):
+    """A selection as stored by a task: ``None`` and type names as they are, anything else as a
+    read-only array copy, so that it cannot change behind the task's caches (the values are
+    checked when the task joins an MPC, :meth:`FleetTask.validate`)."""
+    if value is None or isinstance(value, str):
+        return value
+    arr = np.array(value)
+    arr.setflags(write=False)
+    return arr
 
 
 def resolve_robots(spec, fleet: Sequence[RobotModel], name: str) -> np.ndarray:

@@ -30,7 +30,7 @@ import numpy as np
 from hompc.errors import TaskError
 from hompc.linearisation import LinearisationPoint
 from hompc.task import Task
-from hompc.tasks.base import FleetTask, Scatter, all_pairs, cached, resolve_pairs, rows_task
+from hompc.tasks.base import FleetTask, Scatter, all_pairs, cached, frozen_selection, resolve_pairs, rows_task
 
 __all__ = ["ObstacleAvoidance", "CollisionAvoidance", "LINEARISATIONS"]
 
@@ -173,7 +173,7 @@ class CollisionAvoidance(FleetTask):
 
     @pairs.setter
     def pairs(self, value) -> None:
-        self._pairs = value
+        self._pairs = frozen_selection(value)
         self.clear_cache()
 
     def select_pairs(self, fleet) -> np.ndarray:

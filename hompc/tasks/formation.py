@@ -7,7 +7,16 @@ import numpy as np
 from hompc.errors import TaskError
 from hompc.linearisation import LinearisationPoint
 from hompc.task import Task
-from hompc.tasks.base import FleetTask, Scatter, all_pairs, cached, resolve_pairs, resolve_robots, rows_task
+from hompc.tasks.base import (
+    FleetTask,
+    Scatter,
+    all_pairs,
+    cached,
+    frozen_selection,
+    resolve_pairs,
+    resolve_robots,
+    rows_task,
+)
 
 __all__ = ["Formation", "FORMATION_FORMS"]
 
@@ -74,7 +83,7 @@ class Formation(FleetTask):
 
     @pairs.setter
     def pairs(self, value) -> None:
-        self._pairs = value
+        self._pairs = frozen_selection(value)
         self.clear_cache()
 
     def select_robots(self, fleet) -> np.ndarray:
