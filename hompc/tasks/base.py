@@ -80,6 +80,27 @@ def use_sparse(n_cols: int) -> bool:
     return n_cols >= SPARSE_MIN_COLUMNS
 
 
+class Selection:
+    """A task attribute that selects robots, steps or pairs (a descriptor).
+
+    Stored by :func:`frozen_selection` (a read-only copy, so it cannot change in place behind
+    the task's caches); assigning a new value drops the caches (:meth:`FleetTask.clear_cache`).
+    """
+
+    def __init__(self, doc: str) -> None:
+        self.__doc__ = doc + " Assigning it drops the caches; it cannot change in place."
+
+    def __set_name__(self, owner, name: str) -> None:
+        self.slot = "_" + name
+
+    def __get__(self, task, owner=None):
+        return self if task is None else task.__dict__[self.slot]
+
+    def __set__(self, task, value) -> None:
+        task.__dict__[self.slot] = frozen_selection(value)
+        task.clear_cache()
+
+
 class FleetTask:
     """Base class of the MPC tasks.
 
@@ -102,27 +123,8 @@ class FleetTask:
         self.name = name if name is not None else self.default_name
 
     # -- selection -------------------------------------------------------------------
-    @property
-    def robots(self):
-        """The robot selection (see module docstring): ``None``, a type name, or a read-only array
-        copy of the indices given. Assigning it drops the caches; it cannot change in place."""
-        return self._robots
-
-    @robots.setter
-    def robots(self, value) -> None:
-        self._robots = frozen_selection(value)
-        self.clear_cache()
-
-    @property
-    def steps(self):
-        """The step selection: ``None`` or a read-only array copy of the steps given.
-        Assigning it drops the caches; it cannot change in place."""
-        return self._steps
-
-    @steps.setter
-    def steps(self, value) -> None:
-        self._steps = frozen_selection(value)
-        self.clear_cache()
+    robots = Selection("The robot selection (see module docstring): ``None``, a type name, or the indices.")
+    steps = Selection("The step selection: ``None`` or the step indices.")
 
     def clear_cache(self) -> None:
         """Forget cached selections and row structures (done whenever a selection is assigned)."""

@@ -30,7 +30,7 @@ import numpy as np
 from hompc.errors import TaskError
 from hompc.linearisation import LinearisationPoint
 from hompc.task import Task
-from hompc.tasks.base import FleetTask, Scatter, all_pairs, cached, frozen_selection, resolve_pairs, rows_task
+from hompc.tasks.base import FleetTask, Scatter, Selection, all_pairs, cached, resolve_pairs, rows_task
 
 __all__ = ["ObstacleAvoidance", "CollisionAvoidance", "LINEARISATIONS"]
 
@@ -166,15 +166,7 @@ class CollisionAvoidance(FleetTask):
         self.alpha = _alpha(linearisation, self.name)
         self.linearisation = linearisation
 
-    @property
-    def pairs(self):
-        """Explicit robot pairs as given, or ``None`` (all pairs); assigning it drops the caches."""
-        return self._pairs
-
-    @pairs.setter
-    def pairs(self, value) -> None:
-        self._pairs = frozen_selection(value)
-        self.clear_cache()
+    pairs = Selection("Explicit robot pairs, or ``None`` (all pairs of ``robots``).")
 
     def select_pairs(self, fleet) -> np.ndarray:
         """The constrained pairs, (P, 2)."""

@@ -10,9 +10,9 @@ from hompc.task import Task
 from hompc.tasks.base import (
     FleetTask,
     Scatter,
+    Selection,
     all_pairs,
     cached,
-    frozen_selection,
     resolve_pairs,
     resolve_robots,
     rows_task,
@@ -76,15 +76,7 @@ class Formation(FleetTask):
         dist = np.linalg.norm(shape[edges[:, 0]] - shape[edges[:, 1]], axis=1)
         return cls([(robots[a], robots[b], d) for (a, b), d in zip(edges, dist)], **kwargs)
 
-    @property
-    def pairs(self) -> np.ndarray:
-        """(P, 2) robot pairs, one per distance; assigning them drops the caches."""
-        return self._pairs
-
-    @pairs.setter
-    def pairs(self, value) -> None:
-        self._pairs = frozen_selection(value)
-        self.clear_cache()
+    pairs = Selection("(P, 2) robot pairs, one per distance.")
 
     def select_robots(self, fleet) -> np.ndarray:
         return resolve_robots(np.unique(self.pairs), fleet, self.name)
