@@ -924,8 +924,9 @@ def _run(group, members: np.ndarray, start: int, st: dict, opts: _Options, out: 
     eq_held, held_of = list(st["eq_held"]), list(st["held_of"])
     cols = group.cols[members]
     B = members.size
+    whole = B == group.size  # every member (members is then 0..B-1): the stacked arrays as they are
     for i in range(start, len(group.levels)):
-        A, b, C, d = (a[members] for a in group.levels[i])
+        A, b, C, d = group.levels[i] if whole else (a[members] for a in group.levels[i])
         m, k = A.shape[1], C.shape[1]
         t0 = time.perf_counter()
         nz = N.shape[2]
