@@ -538,9 +538,22 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
                 Nf = np.eye(nb) if N is None else N
                 if opts.fast_paths:
                     eq_only = (AN, res) if AN is not None else None
-                    held_N = prods.rows(h, N) if N is not None else None
                     z, tol_used, solver = _level_qp_relaxed(
-                        i, A, b, C, d, x, Nf, held_C, held_bound, keep, opts, seed, eq_only, Cx_all[:h], held_N
+                        i,
+                        A,
+                        b,
+                        C,
+                        d,
+                        x,
+                        Nf,
+                        held_C,
+                        held_bound,
+                        keep,
+                        opts,
+                        seed,
+                        eq_only,
+                        Cx_all[:h],
+                        prods.rows(h, N),
                     )
                 else:
                     z, tol_used, solver = _level_qp(i, A, b, C, d, x, Nf, held_C, held_bound, keep, opts)
@@ -553,8 +566,7 @@ def _solve_one(levels, cols, opts: _Options, out: _Record) -> None:
             if h:
                 if scale is None:
                     scale = np.maximum(1.0, np.abs(held_bound))
-                if not checked and keep is None:
-                    keep = _drop_test(C_all, h, N, drops, opts, prods)
+                # (an answer not checked yet came from a QP, which had the drop test: keep is set)
                 if not checked and keep.any():  # the answer of a QP: check it against the held rows' bounds
                     allowed = np.where(keep, (tol_used + 1e-7) * scale, 0.0)
                     excess = Cx_new[:h] - held_bound
