@@ -5,7 +5,9 @@ Two problem kinds, both plain data:
 * :class:`LevelProblem` -- one priority level of the hierarchy, eq. (8),
   already expressed in the free coordinates ``z`` of the current null space
   ``N`` (``x = x_bar + N z``). :func:`level_qp_matrices` assembles
-  eqs. (9)-(12) from it.
+  eqs. (9)-(12) from it, through :func:`level_qp_arrays`, the one place where
+  they are written out (every solver path and backend but cvxpy, which states
+  the level QP in its own terms, uses it).
 * :class:`WeightedProblem` -- the single QP of the weighted baseline.
 
 The solver layer (:mod:`hompc.hqp`) builds these; backends
@@ -18,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["LevelProblem", "WeightedProblem", "level_qp_matrices", "weighted_qp_matrices"]
+__all__ = ["LevelProblem", "WeightedProblem", "level_qp_arrays", "level_qp_matrices", "mv", "weighted_qp_matrices"]
 
 
 @dataclass(frozen=True)
@@ -72,39 +74,82 @@ class LevelProblem:
 
 
 def level_qp_matrices(prob: LevelProblem) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Eqs. (9)-(12): ``Q_p, p_p, C_hat_p, d_hat_p`` of the level QP (8).
+    """Eqs. (9)-(12): ``Q_p, p_p, C_hat_p, d_hat_p`` of the level QP (8) of ``prob``.
 
-    The decision vector is ``xi = [z; mu]`` (nz + k,). With ``AN = A N``::
-
-        Q_p     = [[AN^T AN + sigma I, 0], [0, I]]                       (9)
-        p_p     = [AN^T (A x_bar - b); 0]                                (10)
-        C_hat_p = [[C N, -I], [0, -I], [C_held N, 0]]                    (11)
-        d_hat_p = [d - C x_bar; 0; held_bound - C_held x_bar]            (12)
-
-    Eq. (10) is printed with ``A_p^T x_bar``; the gradient of the
-    least-squares cost needs ``A_p x_bar`` (erratum). The middle block row of
-    (11)-(12) is the slack sign ``mu >= 0``, which the paper leaves implicit:
-    it does not change the optimum and keeps the QP bounded in ``mu``.
+    The products of :func:`level_qp_arrays` computed from the problem's matrices.
 
     Returns:
         ``(Q, p, C_hat, d_hat)`` with shapes (nz+k, nz+k), (nz+k,),
         (k + k + h, nz+k), (k + k + h,).
     """
-    N, k, nz = prob.N, prob.k, prob.nz
-    AN = prob.A @ N
-    Q = np.zeros((nz + k, nz + k))
-    Q[:nz, :nz] = AN.T @ AN + prob.sigma * np.eye(nz)
-    Q[nz:, nz:] = np.eye(k)
-    p = np.zeros(nz + k)
-    p[:nz] = AN.T @ (prob.A @ prob.x_bar - prob.b)
-    h = prob.C_held.shape[0]
-    C_hat = np.zeros((2 * k + h, nz + k))
-    C_hat[:k, :nz] = prob.C @ N
-    C_hat[:k, nz:] = -np.eye(k)
-    C_hat[k : 2 * k, nz:] = -np.eye(k)
-    C_hat[2 * k :, :nz] = prob.C_held @ N
-    d_hat = np.concatenate([prob.d - prob.C @ prob.x_bar, np.zeros(k), prob.held_bound - prob.C_held @ prob.x_bar])
+    N = prob.N
+    return level_qp_arrays(
+        prob.A @ N,
+        prob.A @ prob.x_bar - prob.b,
+        prob.C @ N,
+        prob.d - prob.C @ prob.x_bar,
+        prob.C_held @ N,
+        prob.held_bound - prob.C_held @ prob.x_bar,
+        prob.sigma,
+    )
+
+
+def level_qp_arrays(AN, res, CN, gap, HN, held_gap, sigma: float):
+    """Eqs. (9)-(12), assembled once for every caller, from the level's products with ``N``.
+
+    The decision vector is ``xi = [z; mu]`` (nz + k,). With ``AN = A N``, ``res = A x_bar - b``,
+    ``CN = C N``, ``gap = d - C x_bar``, ``HN = C_held N`` and ``held_gap = held_bound -
+    C_held x_bar``::
+
+        Q_p     = [[AN^T AN + sigma I, 0], [0, I]]                       (9)
+        p_p     = [AN^T res; 0]                                          (10)
+        C_hat_p = [[CN, -I], [0, -I], [HN, 0]]                           (11)
+        d_hat_p = [gap; 0; held_gap]                                     (12)
+
+    Eq. (10) is printed with ``A_p^T x_bar``; the gradient of the
+    least-squares cost needs ``A_p x_bar`` (erratum). The middle block row of
+    (11)-(12) is the slack sign ``mu >= 0``, which the paper leaves implicit:
+    it does not change the optimum and keeps the QP bounded in ``mu``. A level
+    without inequalities (k = 0) has no slack block: ``xi = z``.
+
+    Every argument may carry one leading batch dimension (a stack of equal-shape
+    blocks, :mod:`hompc.blocks`); the matrices then do too. With ``k = 0`` the
+    returned ``C_hat`` and ``d_hat`` are ``HN`` and ``held_gap`` themselves.
+
+    Returns:
+        ``(Q, p, C_hat, d_hat)`` with shapes (nz+k, nz+k), (nz+k,),
+        (k + k + h, nz+k), (k + k + h,) (after the batch dimension, if any).
+    """
+    batch = AN.shape[:-2]
+    nz, k, h = AN.shape[-1], CN.shape[-2], HN.shape[-2]
+    ANt = np.swapaxes(AN, -1, -2)
+    G = ANt @ AN
+    if batch:
+        diag = np.arange(nz)
+        G[..., diag, diag] += sigma
+    else:
+        G.flat[:: nz + 1] += sigma
+    p = mv(ANt, res)
+    if k == 0:  # no slack block: xi = z, and only the held rows constrain it
+        return G, p, HN, held_gap
+    Q = np.zeros((*batch, nz + k, nz + k))
+    Q[..., :nz, :nz] = G
+    Q[..., nz:, nz:] = np.eye(k)
+    p = np.concatenate([p, np.zeros((*batch, k))], axis=-1)
+    C_hat = np.zeros((*batch, 2 * k + h, nz + k))
+    C_hat[..., :k, :nz] = CN
+    C_hat[..., :k, nz:] = -np.eye(k)
+    C_hat[..., k : 2 * k, nz:] = -np.eye(k)
+    C_hat[..., 2 * k :, :nz] = HN
+    d_hat = np.concatenate([gap, np.zeros((*batch, k)), held_gap], axis=-1)
     return Q, p, C_hat, d_hat
+
+
+def mv(M: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Matrix times vector, ``(m, n) @ (n,)``, or batched, ``(B, m, n) @ (B, n) -> (B, m)``."""
+    if M.ndim == 2:
+        return M @ v
+    return np.matmul(M, v[..., None])[..., 0]
 
 
 @dataclass(frozen=True)

@@ -219,7 +219,7 @@ def test_a_remembered_split_is_dropped_when_new_rows_couple_its_blocks():
 def test_first_level_solved_by_blocks_when_only_later_levels_couple(monkeypatch):
     """Dynamics-like first level (block diagonal), a coupling second level: the per-block closed form
     and null space of the first level give the results of one SVD, level by level."""
-    import hompc.hqp as hqp
+    from hompc.hqp import nullspace
 
     rng = np.random.default_rng(11)
     blocks = [rng.normal(size=(6, 10)) for _ in range(5)]
@@ -237,7 +237,7 @@ def test_first_level_solved_by_blocks_when_only_later_levels_couple(monkeypatch)
     assert find_blocks(levels) is None  # the hierarchy is one block
     with_blocks = solve_hierarchical(levels)
     assert with_blocks.levels[0].rank == 29
-    monkeypatch.setattr(hqp, "BLOCKWISE_MIN_ROWS", 10**9)
+    monkeypatch.setattr(nullspace, "BLOCKWISE_MIN_ROWS", 10**9)
     one_svd = solve_hierarchical(levels)
     np.testing.assert_allclose(with_blocks.x, one_svd.x, atol=1e-10)
     assert [r.nullspace_dim for r in with_blocks.levels] == [r.nullspace_dim for r in one_svd.levels]
@@ -275,7 +275,7 @@ def test_a_remembered_single_block_is_searched_again_when_its_links_vanish():
 
 def test_first_level_factors_are_reused_only_for_the_same_rows():
     """The block-diagonal first level is factorised once per distinct matrix; a changed matrix is refactorised."""
-    import hompc.hqp as hqp
+    from hompc.hqp import nullspace
 
     rng = np.random.default_rng(4)
 
@@ -289,7 +289,7 @@ def test_first_level_factors_are_reused_only_for_the_same_rows():
     first = solve_hierarchical(levels(A1))
     again = solve_hierarchical(levels(A1.copy()))
     np.testing.assert_array_equal(first.x, again.x)
-    _, (_, N, _) = hqp._FIRST_LEVEL[("blocks", A1.shape, 1e-6)]
+    _, (_, N, _) = nullspace.FIRST_LEVEL_CACHE[("blocks", A1.shape, 1e-6)]
     assert not N.flags.writeable  # the shared null-space basis cannot be changed in place
     A2 = A1.copy()
     A2[0, 0] += 1.0
@@ -301,12 +301,12 @@ def test_first_level_factors_are_reused_only_for_the_same_rows():
 
 def test_batched_first_level_factors_are_reused_only_for_the_same_rows(monkeypatch):
     """Equal independent blocks (batched): their first level is factorised once per distinct stack."""
-    import hompc.hqp as hqp
+    from hompc.hqp import nullspace
 
     rng = np.random.default_rng(6)
     svds = []
     real_svd = np.linalg.svd
-    monkeypatch.setattr(hqp.np.linalg, "svd", lambda M, **kw: svds.append(M.shape) or real_svd(M, **kw))
+    monkeypatch.setattr(nullspace.np.linalg, "svd", lambda M, **kw: svds.append(M.shape) or real_svd(M, **kw))
 
     def levels(A1):
         goal = np.kron(np.eye(6), np.ones((1, 4)))  # one row per block, no coupling

@@ -1,4 +1,4 @@
-"""The certified QR in place of the SVD of eqs. (6)-(7) (hompc.hqp._qr_factor, _qr_closed_form).
+"""The certified QR in place of the SVD of eqs. (6)-(7) (hompc.hqp.nullspace.qr_factor, qr_closed_form).
 
 A large equality level's closed form and null space come from a pivoted QR of
 ``A_p N_{p-1}`` when its rank can be certified to be the SVD's (``#{sigma_i >
@@ -11,9 +11,9 @@ hierarchy solved through it equals the reference path and cvxpy.
 import numpy as np
 import pytest
 
-import hompc.hqp as hqp
 from hompc import Task, solve_hierarchical
 from hompc.check import level_disagreement
+from hompc.hqp import nullspace
 
 TAU = 1e-6
 SIGMA = 1e-6
@@ -48,7 +48,7 @@ def _check_against_svd(M, res, f):
     assert V.shape == (n, n - r_svd)
     np.testing.assert_allclose(V.T @ V, np.eye(n - r_svd), atol=1e-13)
     np.testing.assert_allclose(V @ V.T, V_svd @ V_svd.T, atol=1e-12)  # the same subspace
-    z = hqp._qr_closed_form(f, res, SIGMA)
+    z = nullspace.qr_closed_form(f, res, SIGMA)
     if z is not None:
         # both are the regularised least squares; the SVD's own terms from the round-off
         # singular values (about eps ||M|| / sigma) bound how far they can agree
@@ -64,7 +64,7 @@ def test_certified_factor_has_the_svd_rank_null_space_and_closed_form(seed):
     m, n = (int(v) for v in rng.integers(16, 48, size=2))
     r = int(rng.integers(0, min(m, n) + 1))
     M = _spectrum(rng, m, n, 10.0 ** rng.uniform(-1, 1) * rng.uniform(0.1, 1.0, r))
-    f = hqp._qr_factor(M, TAU)
+    f = nullspace.qr_factor(M, TAU)
     assert f is not None, "an exactly low-rank, well-conditioned matrix is certified"
     assert f.rank == r
     assert _check_against_svd(M, rng.normal(size=m), f) is not None
@@ -77,7 +77,7 @@ def test_whatever_is_certified_agrees_with_the_svd(seed):
     m, n = (int(v) for v in rng.integers(16, 48, size=2))
     r = int(rng.integers(0, min(m, n) + 1))
     M = _low_rank(rng, m, n, r, scale=10.0 ** rng.uniform(-3, 3))
-    f = hqp._qr_factor(M, TAU)
+    f = nullspace.qr_factor(M, TAU)
     if f is not None:
         _check_against_svd(M, rng.normal(size=m), f)
 
@@ -86,17 +86,17 @@ def test_full_rank_square_and_wide_and_tall_shapes():
     rng = np.random.default_rng(7)
     for m, n in [(20, 20), (16, 40), (40, 16)]:
         M = rng.normal(size=(m, n))
-        f = hqp._qr_factor(M, TAU)
+        f = nullspace.qr_factor(M, TAU)
         assert f is not None and f.rank == min(m, n)
         assert f.null_basis().shape == (n, n - min(m, n))
         res = rng.normal(size=m)
-        np.testing.assert_allclose(hqp._qr_closed_form(f, res, SIGMA), _svd_reference(M, res)[0], atol=1e-11)
+        np.testing.assert_allclose(nullspace.qr_closed_form(f, res, SIGMA), _svd_reference(M, res)[0], atol=1e-11)
 
 
 def test_a_small_but_nonzero_singular_value_below_tau_is_refused():
     """sigma_{r+1} = 1e-8 < tau: the SVD puts that direction in the null space, the QR's would tilt."""
     rng = np.random.default_rng(3)
-    assert hqp._qr_factor(_spectrum(rng, 20, 20, np.r_[np.linspace(1.0, 0.5, 10), 1e-8]), TAU) is None
+    assert nullspace.qr_factor(_spectrum(rng, 20, 20, np.r_[np.linspace(1.0, 0.5, 10), 1e-8]), TAU) is None
 
 
 @pytest.mark.parametrize("near", [0.5e-6, 1e-6, 1.01e-6])
@@ -104,13 +104,13 @@ def test_a_singular_value_at_tau_is_refused(near):
     """Where round-off decides the SVD's rank test, the QR cannot vouch for it."""
     rng = np.random.default_rng(4)
     s = np.r_[np.linspace(1.0, 0.5, 10), near]
-    assert hqp._qr_factor(_spectrum(rng, 20, 20, s), TAU) is None
+    assert nullspace.qr_factor(_spectrum(rng, 20, 20, s), TAU) is None
 
 
 def test_a_singular_value_just_above_tau_counts_when_certified():
     rng = np.random.default_rng(4)
     M = _spectrum(rng, 20, 20, np.r_[np.linspace(1.0, 0.5, 10), 2e-6])
-    f = hqp._qr_factor(M, TAU)
+    f = nullspace.qr_factor(M, TAU)
     assert f is not None and f.rank == 11
     _check_against_svd(M, rng.normal(size=20), f)
 
@@ -118,15 +118,15 @@ def test_a_singular_value_just_above_tau_counts_when_certified():
 def test_ill_conditioned_normal_equations_are_left_to_the_svd():
     rng = np.random.default_rng(5)
     s = np.r_[1e3, np.linspace(1.0, 0.5, 8), 1e-4]  # certified rank 10, kappa(normal equations) ~ 1e14
-    f = hqp._qr_factor(_spectrum(rng, 20, 20, s), TAU)
+    f = nullspace.qr_factor(_spectrum(rng, 20, 20, s), TAU)
     assert f is not None and f.rank == 10
-    assert hqp._qr_closed_form(f, rng.normal(size=20), SIGMA) is None
+    assert nullspace.qr_closed_form(f, rng.normal(size=20), SIGMA) is None
 
 
 def test_non_finite_input_is_refused():
     M = np.ones((20, 20))
     M[3, 4] = np.nan
-    assert hqp._qr_factor(M, TAU) is None
+    assert nullspace.qr_factor(M, TAU) is None
 
 
 def _formation_like(seed, n=40):
@@ -144,8 +144,8 @@ def _formation_like(seed, n=40):
 def test_hierarchy_through_the_qr_equals_the_reference_and_cvxpy(seed, monkeypatch):
     levels = _formation_like(seed)
     used = []
-    factor = hqp._qr_factor
-    monkeypatch.setattr(hqp, "_qr_factor", lambda M, tau: used.append(factor(M, tau)) or used[-1])
+    factor = nullspace.qr_factor
+    monkeypatch.setattr(nullspace, "qr_factor", lambda M, tau: used.append(factor(M, tau)) or used[-1])
     sol = solve_hierarchical(levels)
     assert any(f is not None for f in used), "the large level took the certified QR"
     sol.check_priority()
@@ -159,7 +159,7 @@ def test_hierarchy_through_the_qr_equals_the_reference_and_cvxpy(seed, monkeypat
 
 def test_a_refused_factor_falls_back_to_the_svd(monkeypatch):
     levels = _formation_like(0)
-    monkeypatch.setattr(hqp, "_qr_factor", lambda M, tau: None)
+    monkeypatch.setattr(nullspace, "qr_factor", lambda M, tau: None)
     sol = solve_hierarchical(levels)
     ref = solve_hierarchical(levels, fast_paths=False)
     np.testing.assert_allclose(sol.x, ref.x, atol=1e-9)

@@ -1,4 +1,4 @@
-"""The level QP by constraint generation (hompc.hqp._level_qp_relaxed): the optimum of the full QP.
+"""The level QP by constraint generation (hompc.hqp.level_qp.relaxed): the optimum of the full QP.
 
 The relaxed QP starts from a few rows and adds the ones its answer violates.
 These tests compare it with the full QP (every row, the reference path) and
@@ -9,16 +9,16 @@ misses a row the optimum needs.
 import numpy as np
 import pytest
 
-import hompc.hqp as hqp
 from hompc import Task, solve_hierarchical
 from hompc.check import level_disagreement
+from hompc.hqp import level_qp
 
 
 def _full_qp_only(monkeypatch):
-    full = hqp._level_qp
+    full = level_qp.full
     monkeypatch.setattr(
-        hqp,
-        "_level_qp_relaxed",
+        level_qp,
+        "relaxed",
         lambda i, A, b, C, d, x, N, hc, hb, keep, opts, *extra: full(i, A, b, C, d, x, N, hc, hb, keep, opts),
     )
 
@@ -59,12 +59,12 @@ def _capped_goal(n=12):
 def test_rows_the_first_answer_violates_join_the_working_set(backend, monkeypatch):
     """x_0 <= 0.3 is seeded (the closed form breaks it); x_1 - x_0 <= 1 is not, but the first answer breaks it.
 
-    quadprog answers the rounds of an equality level directly (``_quadprog_eq_level``),
-    other backends through the general level QP (``_level_qp``): both paths are watched.
+    quadprog answers the rounds of an equality level directly (``quadprog_equality_level``),
+    other backends through the general level QP (``full``): both paths are watched.
     """
     levels = _capped_goal()
     rounds = []
-    general, direct = hqp._level_qp, hqp._quadprog_eq_level
+    general, direct = level_qp.full, level_qp.quadprog_equality_level
 
     def spy_general(i, A, b, C, d, x, N, held_C, held_bound, keep, opts):
         if i == 2:
@@ -75,8 +75,8 @@ def test_rows_the_first_answer_violates_join_the_working_set(backend, monkeypatc
         rounds.append(WN.tolist())  # W N = W here: no equality level above, N = I
         return direct(AN, res, WN, lim, Wx, sigma)
 
-    monkeypatch.setattr(hqp, "_level_qp", spy_general)
-    monkeypatch.setattr(hqp, "_quadprog_eq_level", spy_direct)
+    monkeypatch.setattr(level_qp, "full", spy_general)
+    monkeypatch.setattr(level_qp, "quadprog_equality_level", spy_direct)
     sol = solve_hierarchical(levels, backend=backend)
     cap = levels[1].C.tolist()
     assert rounds == [[cap[0]], cap]  # the x_0 cap first, then also the cap on x_1 - x_0
@@ -91,14 +91,14 @@ def test_a_working_set_with_most_rows_solves_the_full_qp(monkeypatch):
     box = Task(C=np.eye(n), d=np.full(n, 0.1), name="caps")
     goal = Task(A=np.eye(n), b=np.full(n, 5.0), name="goal")  # the closed form breaks every cap
     calls = []
-    full = hqp._level_qp
+    full = level_qp.full
 
     def spy(i, A, b, C, d, x, N, held_C, held_bound, keep, opts):
         calls.append(int(np.count_nonzero(keep)))
         return full(i, A, b, C, d, x, N, held_C, held_bound, keep, opts)
 
-    monkeypatch.setattr(hqp, "_level_qp", spy)
-    monkeypatch.setattr(hqp, "_quadprog_eq_level", None)  # never called here
+    monkeypatch.setattr(level_qp, "full", spy)
+    monkeypatch.setattr(level_qp, "quadprog_equality_level", None)  # never called here
     sol = solve_hierarchical([box, goal])
     assert calls == [n]
     np.testing.assert_allclose(sol.x, 0.1, atol=1e-6)
@@ -110,7 +110,7 @@ def test_a_failed_round_falls_back_to_the_full_qp(monkeypatch):
 
     levels = _random_levels(2)
     expected = solve_hierarchical(levels)
-    full = hqp._level_qp
+    full = level_qp.full
     seen = []
 
     def flaky(i, A, b, C, d, x, N, held_C, held_bound, keep, opts):
@@ -119,8 +119,8 @@ def test_a_failed_round_falls_back_to_the_full_qp(monkeypatch):
             raise SolverError("working set trouble", level=i, tasks=("x",), backend="quadprog")
         return full(i, A, b, C, d, x, N, held_C, held_bound, keep, opts)
 
-    monkeypatch.setattr(hqp, "_level_qp", flaky)
-    monkeypatch.setattr(hqp, "_quadprog_eq_level", lambda *args: None)  # quadprog "refuses" every round
+    monkeypatch.setattr(level_qp, "full", flaky)
+    monkeypatch.setattr(level_qp, "quadprog_equality_level", lambda *args: None)  # quadprog "refuses" every round
     sol = solve_hierarchical(levels)
     assert False in seen  # some round ran on a working set and failed
     np.testing.assert_allclose(sol.x, expected.x, atol=1e-9)

@@ -148,10 +148,10 @@ def fresh_caches() -> None:
     (still exact, not bit for bit the same numbers), so each case starts from empty caches.
     """
     import hompc.blocks
-    import hompc.hqp
+    import hompc.hqp.nullspace
 
     hompc.blocks._CACHE.clear()
-    hompc.hqp._FIRST_LEVEL.clear()
+    hompc.hqp.nullspace.FIRST_LEVEL_CACHE.clear()
 
 
 def answer(sol) -> dict:

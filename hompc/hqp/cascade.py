@@ -1,0 +1,153 @@
+"""The cascade of eqs. (4)-(13), written once, and :func:`solve_hierarchical` around it.
+
+:func:`cascade` walks the levels as Section III-A does. For level ``p`` it
+
+1. solves the level's QP (8) for the partial solution ``x_p`` (unless ``x_bar`` already is
+   optimal for it): :mod:`hompc.hqp.level_qp` decides how;
+2. checks that the answer keeps every held higher-priority inequality (strict priority);
+3. updates the global solution, eq. (4): ``x_bar_p = x_bar_{p-1} + N_{p-1} x_p``;
+4. holds the level's inequalities at their optimal slack, eq. (13) (:mod:`hompc.hqp.held`);
+5. restricts the null space, eqs. (5)-(7): ``N_p = N_{p-1} Null(A_p N_{p-1})``
+   (:mod:`hompc.hqp.nullspace`).
+
+The same cascade runs on one block of variables (:class:`hompc.hqp.block.OneBlock`, 2-D arrays)
+and on a stack of equal independent blocks (:class:`hompc.hqp.stack.BlockStack`, 3-D arrays,
+one numpy call per step for all of them); why both exist is measured in :mod:`hompc.hqp.stack`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from functools import partial
+
+import numpy as np
+
+from hompc.backends import get_backend
+from hompc.blocks import find_blocks
+from hompc.errors import TaskError
+from hompc.hqp.block import OneBlock
+from hompc.hqp.reports import HierarchicalSolution, Record, level_reports
+from hompc.hqp.stack import BlockStack
+from hompc.task import as_levels
+
+SPLIT_MIN_COLUMNS = 48
+"""Dense hierarchies with fewer columns are solved whole (the block search would cost more than it saves)."""
+
+
+def cascade(work, start: int = 0) -> None:
+    """Eqs. (4)-(13) from level ``start`` down, on ``work`` (a :class:`OneBlock` or a :class:`BlockStack`)."""
+    for p in range(start, work.n_levels):
+        work.begin(p)  # the level's rows A_p, b_p, C_p, d_p
+        if work.needs_qp():  # else x_p = 0, mu_p = 0 is the level's optimum
+            answer = work.solve_level_qp()  # eq. (8), with (9)-(12)
+            work.check_held(answer)  # no held row raised beyond its margin
+            work.update_solution(answer)  # eq. (4)
+        work.hold()  # eq. (13)
+        parts = work.restrict_null_space()  # eqs. (5)-(7)
+        work.record()
+        if parts:  # blocks of a stack whose ranks differ go on apart
+            for part in parts:
+                cascade(part, p + 1)
+            return
+    work.finish()
+
+
+@dataclass
+class Options:
+    """The settings of one solve (see :func:`solve_hierarchical`) and the levels, for messages."""
+
+    be: object
+    be_name: str
+    sigma: float
+    tau: float
+    hold_tolerance: float
+    drop_tolerance: float
+    max_hold_tolerance: float
+    fast_paths: bool
+    levs: list
+
+
+def solve_hierarchical(
+    levels,
+    *,
+    backend="quadprog",
+    sigma: float = 1e-6,
+    tau: float = 1e-6,
+    hold_tolerance: float = 1e-9,
+    drop_tolerance: float = 1e-10,
+    max_hold_tolerance: float = 1e-5,
+    fast_paths: bool = True,
+    split: bool | str = "auto",
+) -> HierarchicalSolution:
+    """Solve a strict-priority hierarchy of tasks, eqs. (4)-(13).
+
+    Args:
+        levels: priorities from the highest down; each item a :class:`Task`, a
+            list of tasks sharing the level (stacked, equal weights), or a
+            :class:`Level` (stacked with relative weights). Task matrices may be
+            dense or ``scipy.sparse``.
+        backend: ``"quadprog"`` (dense, fast), ``"cvxpy"`` (reads like the
+            paper), another registered name, or a backend object.
+        sigma: regularisation of eq. (9), added to the ``x_p`` block only.
+        tau: singular-value threshold of eq. (7).
+        hold_tolerance: relative slack ``tol * max(1, |bound|)`` on each held
+            higher-priority inequality row (zero reproduces the zero-margin
+            trap of dense solvers).
+        max_hold_tolerance: if a backend still reports the level's constraints
+            as inconsistent (they are consistent by construction, so this is
+            round-off), the hold tolerance is multiplied by 100 and the level
+            retried, up to this value; the tolerance used is reported.
+        fast_paths: solve levels without inequalities in closed form (regularised
+            least squares from the SVD that eq. (6) needs anyway) when the answer
+            satisfies the held rows; it is then the QP's exact optimum. ``False``
+            sends every level to the backend (used to cross-check backends).
+        drop_tolerance: a held row ``c`` is dropped when ``||c N|| <=
+            drop_tolerance * ||c||``: it no longer touches a free variable.
+        split: solve independent blocks of variables separately (no row of any
+            level couples two blocks; see :mod:`hompc.blocks`), blocks of equal
+            shape batched. The same computation as the whole problem, smaller.
+            ``"auto"`` looks for blocks when some matrix is sparse or ``n >=
+            SPLIT_MIN_COLUMNS``; ``True`` always; ``False`` never (the whole
+            hierarchy as one block, used to cross-check).
+
+    Returns:
+        A :class:`HierarchicalSolution` with ``x`` and a per-level report.
+
+    Raises:
+        TaskError: malformed levels (shapes, empty lists, NaN).
+        SolverError: a level's QP failed, or its answer violated the held
+            higher-priority rows; the message names the level and its tasks.
+    """
+    levs = as_levels(levels)
+    be = get_backend(backend)
+    be_name = getattr(be, "name", type(be).__name__)
+    if not (sigma > 0 and np.isfinite(sigma)):
+        raise TaskError(f"sigma must be positive and finite (eq. 9 needs Q_p > 0), got {sigma}")
+    if not (tau >= 0 and np.isfinite(tau)):
+        raise TaskError(f"tau must be non-negative and finite, got {tau}")
+    if split not in (True, False, "auto"):
+        raise TaskError(f"split must be True, False or 'auto', got {split!r}")
+    t_start = time.perf_counter()
+    stacked = [lev.stacked() for lev in levs]
+    n, L = levs[0].n, len(levs)
+    blocks = None
+    if split is not False:
+        blocks = find_blocks(stacked, min_columns=SPLIT_MIN_COLUMNS if split == "auto" else 0)
+    opts = Options(be, be_name, sigma, tau, hold_tolerance, drop_tolerance, max_hold_tolerance, fast_paths, levs)
+    out = Record(n, L)
+    if blocks is None:
+        if not all(type(t.A) is np.ndarray and type(t.C) is np.ndarray for t in stacked):
+            stacked = [t.dense() for t in stacked]
+        cascade(OneBlock([(t.A, t.b, t.C, t.d) for t in stacked], None, opts, out))
+        n_blocks = 1
+    else:
+        for group in blocks.groups:
+            if group.size == 1:
+                cascade(OneBlock([tuple(a[0] for a in lev) for lev in group.levels], group.cols[0], opts, out))
+            else:
+                cascade(BlockStack(group, np.arange(group.size), opts, out))
+        n_blocks = blocks.n_blocks
+    x = out.x_global[-1].copy()
+    total = time.perf_counter() - t_start
+    return HierarchicalSolution(x, partial(level_reports, levs, stacked, out), be_name, sigma, tau, total, n_blocks)
