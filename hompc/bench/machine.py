@@ -1,0 +1,99 @@
+"""Where a measurement ran: machine, package versions, time stamp and peak memory of a process."""
+
+from __future__ import annotations
+
+import os
+import platform
+import resource
+from datetime import UTC, datetime
+from pathlib import Path
+
+#: Single-threaded BLAS in every process that measures (2 BLAS threads on 2 cores are slower).
+THREAD_ENV = {"OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+
+
+_PACKAGES = (
+    "numpy",
+    "scipy",
+    "casadi",
+    "quadprog",
+    "cvxpy",
+    "daqp",
+    "proxsuite",
+    "piqp",
+    "osqp",
+    "clarabel",
+    "joblib",
+    "dask",
+    "distributed",
+)
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def _memory_gb() -> float | None:
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemTotal:"):
+                return round(int(line.split()[1]) / 2**20, 1)
+    except OSError:
+        pass
+    return None
+
+
+def machine_info() -> dict:
+    """Where a measurement ran: CPU, cores, memory, OS, Python, BLAS threads, load average (1, 5, 15 min)."""
+    return {
+        "host": platform.node(),
+        "cpu": _cpu_model(),
+        "cores": os.cpu_count(),
+        "memory_gb": _memory_gb(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "threads": {k: os.environ.get(k) for k in THREAD_ENV},
+        "load_average": [round(v, 2) for v in os.getloadavg()] if hasattr(os, "getloadavg") else None,
+    }
+
+
+def package_versions() -> dict:
+    """Versions of hompc and of the numerical packages it measures with."""
+    from importlib import metadata
+
+    out = {}
+    for name in ("hompc", *_PACKAGES):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = None
+    return out
+
+
+def _now() -> str:
+    return datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def _peak_rss_mb_of(pid: int) -> float | None:
+    """High-water RSS of a live process (Linux ``VmHWM``) [MB]."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError):
+        pass
+    return None
+
+
+def _own_peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _meta() -> dict:
+    return {"machine": machine_info(), "versions": package_versions(), "measured_at": _now()}
