@@ -10,3 +10,5 @@ chapters:
   - file: notebooks/07_computation_time
   - file: reproduction-notes
   - file: references
+  - file: your-own-fleet
+  - file: api-reference

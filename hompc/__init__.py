@@ -16,6 +16,7 @@ from hompc.errors import HompcError, InfeasibleError, SolverError, TaskError
 from hompc.hqp import (
     HierarchicalSolution,
     LevelReport,
+    TaskReport,
     WeightedSolution,
     null_space,
     solve_hierarchical,
@@ -37,6 +38,7 @@ __all__ = [
     "HierarchicalSolution",
     "LevelReport",
     "WeightedSolution",
+    "TaskReport",
     "HompcError",
     "TaskError",
     "SolverError",

@@ -15,7 +15,7 @@ blocks' bases (the same singular values, hence the same ranks), and the
 regulariser ``sigma ||x_p||^2`` is invariant to the orthonormal basis chosen.
 Blocks with the same shape (columns and rows per level) are stacked into
 arrays of shape ``(B, rows, columns)`` so that one batched numpy call serves
-them all (:func:`hompc.hqp.solve_hierarchical`).
+them all (:func:`hompc.solve_hierarchical`).
 
 Rows that touch no variable (all zeros) are assigned to the first block.
 """

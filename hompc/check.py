@@ -1,7 +1,7 @@
 """An independent check of strict priority, with no null space.
 
 :func:`solve_lexicographic` solves the same hierarchy the textbook way: level
-``p`` is an ordinary constrained QP over the full vector ``x``,
+``p`` is an ordinary constrained QP over the full vector ``x``::
 
     min  1/2 ||A_p x - b_p||^2 + 1/2 ||w_p||^2
     s.t. C_p x - d_p <= w_p,  w_p >= 0,

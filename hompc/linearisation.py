@@ -11,7 +11,7 @@ Jacobians, the last applied inputs (for the first rate-limit step) and the
 optimisation-vector :class:`~hompc.layout.Layout`.
 
 Everything is computed per robot type with one mapped CasADi call
-(:meth:`~hompc.models.RobotModel.linearise_rollout`). For the built-in
+(:meth:`~hompc.RobotModel.linearise_rollout`). For the built-in
 :class:`~hompc.models.RobotModel` the call's seven outputs are packed into one
 vector by a cached wrapper function, so that only one CasADi matrix is
 converted to numpy per type and step (the values are the same).

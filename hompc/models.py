@@ -39,6 +39,7 @@ from hompc.errors import TaskError
 
 __all__ = ["RobotModel", "Unicycle", "Omnidirectional", "DISCRETISATIONS"]
 
+#: The built-in discretisations, the string values of ``RobotModel(..., discretisation=...)``.
 DISCRETISATIONS = ("euler", "midpoint")
 
 

@@ -15,7 +15,7 @@ Events run before each control step (and see the step's outcome after it):
   (coverage), at its station it recharges, and once full the charging task
   goes back where it was.
 
-:func:`simulate` returns a :class:`SimulationResult` of plain arrays.
+:func:`~hompc.simulate` returns a :class:`SimulationResult` of plain arrays.
 """
 
 from __future__ import annotations
@@ -349,13 +349,13 @@ def simulate(
         initial_states: one (ns_i,) state per robot.
         duration: simulated time [s]; ``round(duration / dt)`` control steps.
         substeps: forward-Euler sub-steps of the plant per control period.
-        events: :class:`Event` objects, run in order before / after each step.
+        events: :class:`~hompc.sim.Event` objects, run in order before / after each step.
         t0: start time [s].
         progress: show a tqdm bar (it appears only if the run takes over 2 s).
         reset: forget the MPC's previous plan first.
 
     Returns:
-        A :class:`SimulationResult`.
+        A :class:`~hompc.sim.SimulationResult`.
     """
     if not (np.isfinite(duration) and duration > 0):
         raise TaskError(f"duration must be positive, got {duration!r}")

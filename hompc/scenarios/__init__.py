@@ -1,13 +1,13 @@
 """The scenarios of Section V, each as data plus one function that runs it.
 
-=====================  =========  ==============================================
-name                   section    options
-=====================  =========  ==============================================
-``conflicting-goals``  V-A1       method, kappa
-``multiple-tasks``     V-A2       method, kappa, sigma
-``coverage-charging``  V-B1       method, fleet (``6u``, ``4u2o``), switch
-``formation-centroid`` V-B2       method, order (``formation-first``, ``centroid-first``)
-=====================  =========  ==============================================
+======================  =========  ==============================================
+name                    section    options
+======================  =========  ==============================================
+``conflicting-goals``   V-A1       method, kappa
+``multiple-tasks``      V-A2       method, kappa, sigma
+``coverage-charging``   V-B1       method, fleet (``6u``, ``4u2o``), switch
+``formation-centroid``  V-B2       method, order (``formation-first``, ``centroid-first``)
+======================  =========  ==============================================
 
 ``run(name, **options)`` returns a :class:`~hompc.scenarios.base.ScenarioResult`.
 """
@@ -19,6 +19,7 @@ from hompc.scenarios.base import Option, Scenario, ScenarioResult
 
 __all__ = ["SCENARIOS", "register", "get", "run", "Option", "Scenario", "ScenarioResult"]
 
+#: Every registered scenario by name (the built-in ones are loaded by :func:`get`).
 SCENARIOS: dict[str, Scenario] = {}
 
 

@@ -53,7 +53,7 @@ class Option:
         return value
 
 
-#: The option every scenario has: strict priorities or the weighted baseline.
+#: The option every scenario has, strict priorities (``hierarchical``) or the ``weighted`` baseline.
 METHOD = Option("method", "hierarchical", ("hierarchical", "weighted"), help="strict priorities or one weighted QP")
 
 

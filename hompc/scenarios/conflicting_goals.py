@@ -42,7 +42,7 @@ class Parameters:
     tie_first_rate: bool = False
 
 
-#: Table I of the paper: (time-to-goal [s], position error [m]) per method / kappa.
+#: Table I of the paper, (time-to-goal [s], position error [m]) per method / kappa.
 PAPER = {
     ("hierarchical", None): (4.05, 0.00),
     ("weighted", 10.0): (4.09, 0.62),

@@ -72,7 +72,7 @@ __all__ = [
     "SCENARIO",
 ]
 
-#: The two fleets of the paper: robot types in fleet order.
+#: The two fleets of the paper, robot types in fleet order.
 FLEETS: dict[str, tuple[str, ...]] = {
     "6u": ("unicycle",) * 6,
     "4u2o": ("unicycle",) * 4 + ("omnidirectional",) * 2,

@@ -67,6 +67,7 @@ __all__ = [
     "SCENARIO",
 ]
 
+#: The two priority orders of V-B2 (the ``order`` option).
 ORDERS = ("formation-first", "centroid-first")
 
 
@@ -98,7 +99,7 @@ class Parameters:
     sigma: float = 1e-6
 
 
-#: The paper's numbers (Section V-B2 c): largest 2-norm of the centroid velocity error [m/s] per order.
+#: The paper's numbers (Section V-B2 c), the largest 2-norm of the centroid velocity error [m/s] per order.
 PAPER = {
     "formation-first": {"max_centroid_velocity_error_mps": 0.7},
     "centroid-first": {"max_centroid_velocity_error_mps": 0.0},

@@ -24,7 +24,7 @@ from hompc.tasks import StateGoal
 
 __all__ = ["Parameters", "PAPER_FINAL_STATE", "TASKS", "run", "SCENARIO"]
 
-#: The five tasks of V-A2, highest priority first: (state component, target).
+#: The five tasks of V-A2 as (state component, target), highest priority first.
 TASKS: tuple[tuple[str, float], ...] = (("x", 5.0), ("x", -12.0), ("y", 10.0), ("y", -4.0), ("theta", np.pi / 4))
 
 #: The configuration the paper expects (and draws in Fig. 2) for the hierarchy.

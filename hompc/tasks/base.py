@@ -123,8 +123,8 @@ class FleetTask:
         self.name = name if name is not None else self.default_name
 
     # -- selection -------------------------------------------------------------------
-    robots = Selection("The robot selection (see module docstring): ``None``, a type name, or the indices.")
-    steps = Selection("The step selection: ``None`` or the step indices.")
+    robots = Selection("The robot selection (see module docstring), ``None``, a type name, or the indices.")
+    steps = Selection("The step selection, ``None`` or the step indices.")
 
     def clear_cache(self) -> None:
         """Forget cached selections and row structures (done whenever a selection is assigned)."""
@@ -392,7 +392,7 @@ def rows_task(name: str, n: int, *, A=None, b=None, C=None, d=None, fixed: bool 
 
     The values are still checked: if any entry of ``b``, ``d`` (and of ``A``,
     ``C`` unless ``fixed``, i.e. constant matrices built from validated data)
-    is NaN or infinite, the rows go through the validating :class:`Task`
+    is NaN or infinite, the rows go through the validating :class:`~hompc.Task`
     constructor, which raises the usual ``TaskError`` naming the task.
     """
     for arr in (b, d) if fixed else (A, b, C, d):
