@@ -18,7 +18,7 @@ chosen). Its own accuracy is about 1e-6 relative, which bounds how closely
 it can confirm a solution.
 
 :func:`compare_levels` returns the per-level differences of the residual norms
-between a :class:`~hompc.hqp.HierarchicalSolution` and this reference.
+between a :class:`~hompc.HierarchicalSolution` and this reference.
 """
 
 from __future__ import annotations
@@ -108,7 +108,7 @@ def compare_levels(solution, reference: list[ReferenceLevel]) -> np.ndarray:
     """Per-level ``max(|eq residual diff|, |inequality violation diff|)``.
 
     Args:
-        solution: a :class:`~hompc.hqp.HierarchicalSolution`.
+        solution: a :class:`~hompc.HierarchicalSolution`.
         reference: the reports of :func:`solve_lexicographic` on the same levels.
 
     Returns:
@@ -183,7 +183,7 @@ def check_random_hierarchies(cases: int = 200, seed: int = 0, backends=("quadpro
     the default ``sigma``), the worst between the sigma-converged quadprog
     solution (:func:`sigma_limit`) and :func:`solve_lexicographic`, how many
     cases were sigma-sensitive (not compared with the reference), and the worst
-    relative :meth:`~hompc.hqp.HierarchicalSolution.priority_drift`.
+    relative :meth:`~hompc.HierarchicalSolution.priority_drift`.
     """
     import time
 

@@ -4,7 +4,7 @@ Where each equation lives:
 
 ===================  ==================================================================
 eqs. (4)-(13)        :func:`~hompc.hqp.cascade.cascade`, the level-by-level loop, in
-                     :mod:`hompc.hqp.cascade`, with :func:`solve_hierarchical` around it
+                     :mod:`hompc.hqp.cascade`, with :func:`hompc.solve_hierarchical` around it
 eq. (8)              :mod:`hompc.hqp.level_qp`: how one level's QP is solved (closed form,
                      constraint generation, the full QP) and the checks between them
 eqs. (9)-(12)        :func:`hompc.qp.level_qp_arrays`, assembled once for every caller
@@ -13,7 +13,7 @@ eq. (13)             :mod:`hompc.hqp.held`: held rows, the drop test, the strict
 the steps            :mod:`hompc.hqp.block` (one block, 2-D arrays) and
                      :mod:`hompc.hqp.stack` (equal independent blocks, stacked)
 reports              :mod:`hompc.hqp.reports`: solution, per-level reports, ``check_priority``
-weighted baseline    :mod:`hompc.hqp.weighted`: :func:`solve_weighted`
+weighted baseline    :mod:`hompc.hqp.weighted`: :func:`hompc.solve_weighted`
 ===================  ==================================================================
 
 Equalities of higher levels are kept because every later step moves only inside

@@ -79,7 +79,7 @@ class OneBlock:
         return self.nz > 0 and (self.m > 0 or (k > 0 and bool((self.Cx_all[h : h + k] > self.d).any())))
 
     solve_level_qp = level_qp.solve_block_level
-    """Eq. (8): :func:`hompc.hqp.level_qp.solve_block_level` (returns a :class:`LevelAnswer`)."""
+    """Eq. (8): :func:`hompc.hqp.level_qp.solve_block_level` (returns a :class:`~hompc.hqp.level_qp.LevelAnswer`)."""
 
     def drop_test(self) -> np.ndarray:
         """(h,) the held rows that still touch a free variable (:func:`hompc.hqp.held.drop_test`)."""

@@ -1,4 +1,4 @@
-"""The cascade of eqs. (4)-(13), written once, and :func:`solve_hierarchical` around it.
+"""The cascade of eqs. (4)-(13), written once, and :func:`hompc.solve_hierarchical` around it.
 
 :func:`cascade` walks the levels as Section III-A does. For level ``p`` it
 
@@ -36,7 +36,7 @@ SPLIT_MIN_COLUMNS = 48
 
 
 def cascade(work, start: int = 0) -> None:
-    """Eqs. (4)-(13) from level ``start`` down, on ``work`` (a :class:`OneBlock` or a :class:`BlockStack`)."""
+    """Eqs. (4)-(13) from level ``start`` down, on ``work`` (a :class:`~hompc.hqp.block.OneBlock` or a :class:`~hompc.hqp.stack.BlockStack`)."""
     for p in range(start, work.n_levels):
         work.begin(p)  # the level's rows A_p, b_p, C_p, d_p
         if work.needs_qp():  # else x_p = 0, mu_p = 0 is the level's optimum
@@ -55,7 +55,7 @@ def cascade(work, start: int = 0) -> None:
 
 @dataclass
 class Options:
-    """The settings of one solve (see :func:`solve_hierarchical`) and the levels, for messages."""
+    """The settings of one solve (see :func:`hompc.solve_hierarchical`) and the levels, for messages."""
 
     be: object
     be_name: str

@@ -88,7 +88,7 @@ class HeldProducts:
 
 
 def priority_lost(level, row, excess, allowed, held_of, cols, opts):
-    """Raise :class:`SolverError`: the answer of ``level`` raised held row ``row`` beyond its margin."""
+    """Raise :class:`~hompc.errors.SolverError`: the answer of ``level`` raised held row ``row`` beyond its margin."""
     owner = _owner(row, held_of, opts.levs)
     where = "" if cols is None else f" (independent block of {len(cols)} variables)"
     raise SolverError(

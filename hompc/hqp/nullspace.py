@@ -1,6 +1,6 @@
 """Eqs. (5)-(7): the null space of a level's equalities, and the factors its closed form shares.
 
-* :func:`null_space` is eqs. (6)-(7) as printed: the SVD ``M = U S V^T`` and the last
+* :func:`hompc.null_space` is eqs. (6)-(7) as printed: the SVD ``M = U S V^T`` and the last
   ``n - r`` columns of ``V``, ``r = #{sigma_i > tau}``.
 * :func:`svd` is the same factorisation with less call overhead (LAPACK ``gesdd``).
 * :func:`qr_factor` is a pivoted QR whose rank is *certified* to be the SVD's ``r``, so its
@@ -181,7 +181,7 @@ def qr_closed_form(f: QRFactor, res: np.ndarray, sigma: float) -> np.ndarray | N
 def blockwise_first_level(A, b, x, sigma: float, tau: float):
     """Closed form and null space of the first equality level (``N = I``, nothing held) by blocks.
 
-    The level's rows alone may split into blocks (:func:`hompc.blocks.find_blocks`) even when
+    The level's rows alone may split into blocks (``hompc.blocks.find_blocks``) even when
     later levels couple them: the dynamics rows of a fleet are one block per robot. The
     regularised least-squares step is then separable, and the block-diagonal union of the
     blocks' orthonormal null-space bases is an orthonormal basis of the level's null space

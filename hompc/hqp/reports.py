@@ -2,9 +2,9 @@
 
 :class:`HierarchicalSolution` carries ``x`` and one :class:`LevelReport` per level. Reports and
 their residuals are diagnostics: they are built and computed when first read, so a caller that
-only needs ``x`` (the MPC) does not pay for them. :meth:`HierarchicalSolution.check_priority`
+only needs ``x`` (the MPC) does not pay for them. :meth:`hompc.HierarchicalSolution.check_priority`
 verifies the guarantee of eqs. (4)-(13): no level was worsened by the levels below beyond the
-bound the solver accumulated for it (:attr:`LevelReport.drift_bound`).
+bound the solver accumulated for it (:attr:`hompc.LevelReport.drift_bound`).
 
 :class:`Record` is where the cascade writes each block's per-level results, in the global
 columns; :func:`level_reports` turns it into reports.
@@ -78,7 +78,7 @@ class LevelReport(FinalResiduals):
     directions whose singular values are below ``tau``), and each held
     inequality row by at most the margin it was held with (or by
     ``drop_tolerance ||c|| ||dx||`` while dropped). :attr:`drift` never exceeds
-    it (up to round-off); :meth:`HierarchicalSolution.check_priority` checks.
+    it (up to round-off); :meth:`hompc.HierarchicalSolution.check_priority` checks.
     """
 
     index: int

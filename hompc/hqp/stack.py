@@ -28,7 +28,7 @@ from hompc.qp import mv
 
 
 class BlockStack:
-    """Eqs. (4)-(13) on the blocks ``members`` of ``group`` (a :class:`hompc.blocks.BlockGroup`).
+    """Eqs. (4)-(13) on the blocks ``members`` of ``group`` (a ``hompc.blocks.BlockGroup``).
 
     State between levels, one row per block: ``x`` (B, nb), ``N`` (B, nb, nz), the held rows
     ``held_C`` (B, h, nb) with bounds ``held_bound`` (B, h), and the drift allowances
@@ -70,7 +70,7 @@ class BlockStack:
         self.solvers = [""] * B
 
     def needs_qp(self) -> bool:
-        """Which blocks the level can move (``self.needs``, (B,)); whether any can. See :meth:`OneBlock.needs_qp`."""
+        """Which blocks the level can move (``self.needs``, (B,)); whether any can. See :meth:`hompc.hqp.block.OneBlock.needs_qp`."""
         B = self.members.size
         if self.m:
             needs = np.ones(B, dtype=bool)
