@@ -36,7 +36,10 @@ SPLIT_MIN_COLUMNS = 48
 
 
 def cascade(work, start: int = 0) -> None:
-    """Eqs. (4)-(13) from level ``start`` down, on ``work`` (a :class:`~hompc.hqp.block.OneBlock` or a :class:`~hompc.hqp.stack.BlockStack`)."""
+    """Eqs. (4)-(13) from level ``start`` down.
+
+    ``work`` is a :class:`~hompc.hqp.block.OneBlock` or a :class:`~hompc.hqp.stack.BlockStack`.
+    """
     for p in range(start, work.n_levels):
         work.begin(p)  # the level's rows A_p, b_p, C_p, d_p
         if work.needs_qp():  # else x_p = 0, mu_p = 0 is the level's optimum

@@ -70,7 +70,10 @@ class BlockStack:
         self.solvers = [""] * B
 
     def needs_qp(self) -> bool:
-        """Which blocks the level can move (``self.needs``, (B,)); whether any can. See :meth:`hompc.hqp.block.OneBlock.needs_qp`."""
+        """Which blocks the level can move (``self.needs``, (B,)); whether any can.
+
+        See :meth:`hompc.hqp.block.OneBlock.needs_qp`.
+        """
         B = self.members.size
         if self.m:
             needs = np.ones(B, dtype=bool)
