@@ -1,8 +1,11 @@
-"""Tables and figures of Section VI from the benchmark records (``bench/*.json``).
+"""Table II and Fig. 7 (Section VI): computation time, from the benchmark records (``bench/*.json``).
 
-Every function takes the plain records written by ``python -m hompc bench ...``
-(:mod:`hompc.bench`) and returns a pandas ``DataFrame`` or a matplotlib
-``Figure``; nothing here measures. :func:`load_bench` reads the committed files.
+Table II (:func:`table2_frame`, :func:`plot_table2`), Fig. 7 extended with
+memory (:func:`rtf_frame`, :func:`plot_rtf`), the solver comparison and the
+per-phase profile of one step. Every function takes the plain records written
+by ``python -m hompc bench ...`` (:mod:`hompc.bench`) and returns a pandas
+``DataFrame`` or a matplotlib ``Figure``; nothing here measures.
+:func:`load_bench` reads the committed files; chapter 7 draws them.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ __all__ = [
 ]
 
 #: Where the committed benchmark results live (the repository's ``bench/``).
-BENCH_DIR = Path(__file__).resolve().parent.parent / "bench"
+BENCH_DIR = Path(__file__).resolve().parents[2] / "bench"
 
 _METHOD_COLORS = {"hierarchical": "tab:blue", "weighted": "tab:orange"}
 

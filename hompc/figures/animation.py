@@ -1,4 +1,4 @@
-"""Animations of closed-loop runs, for the book (HTML5, embedded, offline).
+"""Animations of closed-loop runs for chapters 3-6 of the book (no figure of the paper): HTML5, embedded, offline.
 
 :func:`animate_fleet` draws a :class:`~hompc.sim.SimulationResult` frame by
 frame: robots (unicycles as arrows, omnidirectional robots as dots), their

@@ -1,20 +1,28 @@
-"""Figures of Section V-B2 (Figs. 5 and 6): formation, centroid velocity, collision avoidance.
+"""Figs. 5 and 6 (Section V-B2, ``formation-centroid``): formation, centroid velocity, collision avoidance.
 
-Every function reads :class:`~hompc.scenarios.base.ScenarioResult` objects of
-the ``formation-centroid`` scenario (their ``extras`` carry the obstacle, the
-formation pairs and the error series) and draws on a given ``Axes`` (or a new
-one) and returns it, or returns a new ``Figure``. None calls ``plt.show()``.
+Writes ``fig5_formation_first`` (Fig. 5) and ``fig6_centroid_first`` (Fig. 6),
+the error curves over time ``formation_centroid_errors`` (hierarchical) and
+``formation_centroid_weighted``, and the KPI table ``table_formation_centroid``
+(the paper's centroid error beside ours).
+
+The plotting functions read :class:`~hompc.scenarios.base.ScenarioResult`
+objects of the scenario (their ``extras`` carry the obstacle, the formation
+pairs and the error series) and draw on a given ``Axes`` (or a new one) and
+return it, or return a new ``Figure``. None calls ``plt.show()``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Circle
 
-from hompc.plots import _axes, plot_pair_distances, robot_colors
+from hompc.figures.common import axes_or_new, robot_colors, save_figure, write_table
+from hompc.figures.mpc import plot_pair_distances
+from hompc.scenarios.formation_centroid import ORDERS, PAPER, run
 
 __all__ = [
     "CENTROID_COLOR",
@@ -28,6 +36,10 @@ __all__ = [
     "figure_fleet",
     "figure_errors",
     "animation_layers",
+    "RUNS",
+    "all_runs",
+    "kpi_rows",
+    "make",
 ]
 
 #: Colour of the centroid path (yellow in the paper's Figs. 5a and 6a).
@@ -58,7 +70,7 @@ def plot_fleet_paths(result, ax=None, *, snapshots: Sequence[float] = (0.0, 4.0,
         result: a ``formation-centroid`` run.
         snapshots: times [s] at which the formation (pair lines) and the robots (coloured dots) are drawn.
     """
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     sim = result.sim
     P = sim.positions
     colors = robot_colors(P.shape[1])
@@ -87,7 +99,7 @@ def plot_fleet_paths(result, ax=None, *, snapshots: Sequence[float] = (0.0, 4.0,
 
 def plot_inter_robot_distances(result, ax=None, *, targets: bool = True):
     """Fig. 5b / 6b: every pair distance over time, the safety distance (red) and the formation targets (dotted)."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     p = result.parameters
     plot_pair_distances(result.sim, ax, minimum=p.safety_distance_m)
     if targets:
@@ -113,7 +125,7 @@ def plot_centroid_errors(
 
     ``settling`` shades the initial interval that the ``..._after_settling`` KPIs leave out.
     """
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     _shade_settling(ax, settling)
     for (label, res), color in zip(results.items(), plt.rcParams["axes.prop_cycle"].by_key()["color"]):
         err = res.extras["centroid_velocity_error"]
@@ -128,7 +140,7 @@ def plot_centroid_errors(
 
 def plot_formation_errors(results: Mapping[str, object], ax=None, *, settling: float | None = None):
     """Largest ``| ||r_i - r_j|| - d_ij |`` over the formation pairs, over time, for each named run."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     _shade_settling(ax, settling)
     for label, res in results.items():
         err = np.abs(res.extras["formation_errors"]).max(axis=1)
@@ -141,7 +153,7 @@ def plot_formation_errors(results: Mapping[str, object], ax=None, *, settling: f
 
 def plot_kappa_sweep(rows: Sequence[Mapping], ax=None, *, keys: Mapping[str, str] | None = None):
     """KPIs of weighted runs against kappa (log x); ``rows`` hold ``kappa``, ``order`` and the KPI columns."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     keys = keys or {
         "max_centroid_velocity_error_after_settling_mps": "centroid error after settling [m/s]",
         "max_formation_error_after_settling_m": "formation error after settling [m]",
@@ -180,7 +192,7 @@ def figure_errors(results: Mapping[str, object], paper: Mapping[str, float] | No
 
 
 def animation_layers(result):
-    """``(background, overlay, title)`` for :func:`hompc.animation.animate_fleet` of a V-B2 run.
+    """``(background, overlay, title)`` for :func:`hompc.figures.animation.animate_fleet` of a V-B2 run.
 
     The background draws the obstacle; the overlay draws the formation pair lines
     and the centroid (yellow star with its past path) at each frame; the title
@@ -207,3 +219,53 @@ def animation_layers(result):
         return f"{order}: t = {t:4.1f} s, centroid error {err[k]:.2f} m/s"
 
     return background, overlay, title
+
+
+#: The runs of the section: (method, order) with kappa = 10 for the weighted ones.
+RUNS = tuple((method, order) for method in ("hierarchical", "weighted") for order in ORDERS)
+
+
+def all_runs(kappa: float = 10.0) -> dict[tuple[str, str], object]:
+    """The four runs: hierarchical and weighted (``kappa``), formation first and centroid first."""
+    return {(method, order): run(method, order, kappa) for method, order in RUNS}
+
+
+def kpi_rows(runs: dict[tuple[str, str], object]) -> list[dict]:
+    """One row per run: the paper's centroid error beside ours, and the other KPIs of V-B2."""
+    rows = []
+    for (method, order), res in runs.items():
+        k = res.kpis
+        rows.append(
+            {
+                "method": "prioritized" if method == "hierarchical" else f"weighted, kappa={res.options['kappa']:g}",
+                "order": order,
+                "centroid error paper [m/s]": PAPER[order]["max_centroid_velocity_error_mps"]
+                if method == "hierarchical"
+                else "-",
+                "centroid error after settling ours [m/s]": k["max_centroid_velocity_error_after_settling_mps"],
+                "centroid error whole run ours [m/s]": k["max_centroid_velocity_error_mps"],
+                "formation error after settling [m]": k["max_formation_error_after_settling_m"],
+                "final formation error [m]": k["final_formation_error_m"],
+                "min inter-robot distance [m]": k["min_inter_robot_distance_m"],
+                "min obstacle clearance [m]": k["min_obstacle_clearance_m"],
+            }
+        )
+    return rows
+
+
+def make(out: Path) -> list[Path]:
+    """Figs. 5 and 6, the centroid and formation errors over time (both methods) and the KPI table."""
+    runs = all_runs()
+    paths = []
+    for order, stem in (("formation-first", "fig5_formation_first"), ("centroid-first", "fig6_centroid_first")):
+        fig = figure_fleet(runs[("hierarchical", order)])
+        paths += save_figure(fig, out / stem)
+        plt.close(fig)
+    paper = {f"paper, {o}: {PAPER[o]['max_centroid_velocity_error_mps']:g} m/s": PAPER[o][
+        "max_centroid_velocity_error_mps"] for o in ORDERS}  # fmt: skip
+    for method, stem in (("hierarchical", "formation_centroid_errors"), ("weighted", "formation_centroid_weighted")):
+        fig = figure_errors({order: runs[(method, order)] for order in ORDERS}, paper=paper)
+        paths += save_figure(fig, out / stem)
+        plt.close(fig)
+    paths += write_table(kpi_rows(runs), out / "table_formation_centroid")
+    return paths

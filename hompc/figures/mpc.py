@@ -1,7 +1,10 @@
-"""Figure functions shared by the notebooks (and later ``make figures``).
+"""Chapter 2: generic plots of HO-MPC runs and of their parts.
 
-Every function draws on a given matplotlib ``Axes`` (or a new one) and returns
-it; none calls ``plt.show()``. They read the plain results of
+Paths, the layout of the optimisation vector, task rows, multiple shooting,
+inputs and states, pair distances (reused for Figs. 5b and 6b), the linearised
+keep-out constraint, Voronoi cells, centroid velocity, level residuals, battery
+and timing. Every function draws on a given matplotlib ``Axes`` (or a new one)
+and returns it; none calls ``plt.show()``. They read the plain results of
 :mod:`hompc.sim`, :mod:`hompc.mpc` and :mod:`hompc.voronoi`.
 """
 
@@ -13,13 +16,13 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Circle, Polygon, Rectangle
 
+from hompc.figures.common import axes_or_new, robot_colors
 from hompc.layout import Layout
 from hompc.linearisation import LinearisationPoint, Plan
 from hompc.sim import SimulationResult
 from hompc.task import Task
 
 __all__ = [
-    "robot_colors",
     "plot_trajectories",
     "plot_paths",
     "plot_layout",
@@ -35,18 +38,6 @@ __all__ = [
     "plot_battery",
     "plot_timing",
 ]
-
-
-def _axes(ax):
-    if ax is None:
-        _, ax = plt.subplots()
-    return ax
-
-
-def robot_colors(n: int) -> list:
-    """``n`` distinguishable colours, one per robot."""
-    cmap = plt.get_cmap("tab10")
-    return [cmap(i % 10) for i in range(n)]
 
 
 def plot_trajectories(
@@ -67,7 +58,7 @@ def plot_trajectories(
         area: ``(xmin, xmax, ymin, ymax)`` drawn as a frame.
         every: draw the robots' positions every ``every`` steps (0: never).
     """
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     P = result.positions
     colors = robot_colors(P.shape[1])
     for c, r in obstacles:
@@ -100,7 +91,7 @@ def plot_trajectories(
 
 def plot_paths(paths: dict[str, np.ndarray], ax=None, *, marker: str = ".-"):
     """Named (T, 2+) paths on one plot (first two columns are x, y)."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     for name, p in paths.items():
         p = np.asarray(p)
         ax.plot(p[:, 0], p[:, 1], marker, label=name, ms=4)
@@ -113,7 +104,7 @@ def plot_paths(paths: dict[str, np.ndarray], ax=None, *, marker: str = ".-"):
 
 def plot_layout(layout: Layout, ax=None):
     """The optimisation vector of eqs. (14)-(15) as a bar of column blocks, one per robot and kind."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     colors = robot_colors(layout.n_robots)
     for kind, robot, start, stop in layout.blocks():
         ax.barh(0, stop - start, left=start, color=colors[robot], alpha=0.9 if kind == "s" else 0.45, ec="k", lw=0.5)
@@ -127,7 +118,7 @@ def plot_layout(layout: Layout, ax=None):
 
 def plot_task_rows(task: Task, layout: Layout, ax=None, *, title: str | None = None):
     """The rows of one task of eq. (3): ``[A | b]`` above ``[C | d]``, column blocks of the layout marked."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     top = np.hstack([task.A, task.b[:, None]])
     bottom = np.hstack([task.C, task.d[:, None]])
     M = np.vstack([top, bottom])
@@ -158,7 +149,7 @@ def plot_shooting(point: LinearisationPoint, plan: Plan, robot: int = 0, ax=None
     ``model`` (default the robot's) is used to roll the plan's inputs out through
     the nonlinear discrete model for comparison.
     """
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     model = model or point.layout.fleet[robot]
     pos = list(model.position)
     S = point.states(robot)
@@ -215,7 +206,7 @@ def plot_inputs(result: SimulationResult, robot: int, model, axes=None, *, rates
 
 def plot_states(result: SimulationResult, robot: int, model, ax=None, *, targets: dict[str, float] | None = None):
     """State components of one robot over time, with optional target lines (partial-state goals)."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     for c, name in enumerate(model.state_names):
         line = ax.plot(result.times, result.states[robot][:, c], label=name)[0]
         if targets and name in targets:
@@ -227,7 +218,7 @@ def plot_states(result: SimulationResult, robot: int, model, ax=None, *, targets
 
 def plot_pair_distances(result: SimulationResult, ax=None, *, minimum: float | None = None, pairs=None):
     """Inter-robot distances over time (as in Figs. 5b and 6b), with the safety distance."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     all_pairs, D = result.pair_distances()
     for p, (i, j) in enumerate(all_pairs):
         if pairs is not None and (i, j) not in {tuple(q) for q in pairs}:
@@ -248,7 +239,7 @@ def plot_distance_linearisation(r_bar, centre, radius: float, ax=None, *, extent
     ``(r_bar - c)^T (r - c) >= rho^2``. Each is a half-plane; the Taylor one lies
     outside the disc (safe side), the printed one cuts into it.
     """
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     r_bar, centre = np.asarray(r_bar, float), np.asarray(centre, float)
     g = r_bar - centre
     ax.add_patch(Circle(centre, radius, color="0.8", label="keep-out disc"))
@@ -272,7 +263,7 @@ def plot_distance_linearisation(r_bar, centre, radius: float, ax=None, *, extent
 
 def plot_voronoi(cells, generators, centroids, area, ax=None, *, density=None):
     """Bounded Voronoi cells (22), generators (dots) and centroids (crosses, eq. 23); optional density shading."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     x0, x1, y0, y1 = area
     if density is not None:
         X, Y = np.meshgrid(np.linspace(x0, x1, 120), np.linspace(y0, y1, 120))
@@ -296,7 +287,7 @@ def plot_voronoi(cells, generators, centroids, area, ax=None, *, density=None):
 
 def plot_centroid_velocity(result: SimulationResult, reference, robots=None, ax=None):
     """Norm of the centroid velocity error ``||mean_i v_i - v_r||`` over time."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     P = result.positions
     idx = np.arange(P.shape[1]) if robots is None else np.asarray(robots)
     centroid = P[:, idx].mean(axis=1)
@@ -310,7 +301,7 @@ def plot_centroid_velocity(result: SimulationResult, reference, robots=None, ax=
 
 def plot_level_residuals(result: SimulationResult, ax=None, *, names: Sequence[str] | None = None):
     """Per-level residual (equality) and violation (inequality) norms over time, log scale."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     if names is None:
         names = []
         for step in result.level_names:
@@ -331,7 +322,7 @@ def plot_level_residuals(result: SimulationResult, ax=None, *, names: Sequence[s
 
 def plot_battery(result: SimulationResult, ax=None, *, threshold: float | None = None):
     """Battery charge of each robot (from a :class:`~hompc.sim.Battery` event) with events marked."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     q = result.signals["battery"]
     colors = robot_colors(q.shape[1])
     for i in range(q.shape[1]):
@@ -351,7 +342,7 @@ def plot_battery(result: SimulationResult, ax=None, *, threshold: float | None =
 
 def plot_timing(result: SimulationResult, ax=None):
     """Setup and solve time per step [ms]."""
-    ax = _axes(ax)
+    ax = axes_or_new(ax)
     t = result.times[:-1]
     ax.plot(t, 1e3 * result.setup_time, label="setup (state -> QP data)")
     ax.plot(t, 1e3 * result.solve_time, label="solve")

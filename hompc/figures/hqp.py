@@ -1,7 +1,7 @@
-"""Figures of the hierarchical QP on a point in the plane (notebook 1).
+"""Chapter 1: the hierarchical QP on a point in the plane, level by level, against the weighted QP.
 
-Every function returns a matplotlib ``Figure``; :func:`save_figure` writes it
-as PNG and SVG with fixed metadata, so a second run gives identical files.
+Every plotting function returns a matplotlib ``Figure``; :func:`make` writes
+``hqp_levels``, ``hqp_weighted_points`` and ``hqp_weighted_sweep``.
 """
 
 from __future__ import annotations
@@ -11,26 +11,15 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from hompc.hqp import HierarchicalSolution, null_space
+from hompc.examples import planar_tasks
+from hompc.figures.common import save_figure
+from hompc.hqp import HierarchicalSolution, null_space, solve_hierarchical, solve_weighted
 from hompc.task import Task
 
-__all__ = ["save_figure", "plot_planar_levels", "plot_weighted_paths", "plot_weighted_sweep"]
+__all__ = ["plot_planar_levels", "plot_weighted_paths", "plot_weighted_sweep", "make"]
 
 _XLIM = (-1.0, 4.0)
 _YLIM = (-0.5, 4.5)
-
-
-def save_figure(fig, stem: str | Path) -> list[Path]:
-    """Write ``fig`` to ``stem.png`` and ``stem.svg`` deterministically."""
-    stem = Path(stem)
-    stem.parent.mkdir(parents=True, exist_ok=True)
-    out = []
-    with plt.rc_context({"svg.hashsalt": "hompc"}):
-        for ext, meta in (("png", {"Software": None}), ("svg", {"Date": None, "Creator": None})):
-            path = stem.with_suffix("." + ext)
-            fig.savefig(path, dpi=120, metadata=meta, bbox_inches="tight")
-            out.append(path)
-    return out
 
 
 def _draw_task(ax, task: Task, color: str, label: str) -> None:
@@ -136,3 +125,28 @@ def plot_weighted_sweep(kappas: np.ndarray, distances: dict[str, np.ndarray]):
     ax.legend(fontsize=8)
     fig.tight_layout()
     return fig
+
+
+def make(out: Path) -> list[Path]:
+    """The planar hierarchy level by level, and the weighted answers and their sweep over kappa."""
+    tasks = planar_tasks()
+    sol = solve_hierarchical(tasks)
+    paths = []
+    fig = plot_planar_levels(tasks, sol)
+    paths += save_figure(fig, out / "hqp_levels")
+    plt.close(fig)
+    weighted = {k: solve_weighted(tasks, [1.0, 1 / k, 1 / k**2]).x for k in (2, 10, 100)}
+    fig = plot_weighted_paths(tasks, sol.x, weighted)
+    paths += save_figure(fig, out / "hqp_weighted_points")
+    plt.close(fig)
+    kappas = np.logspace(0, 4, 33)
+    sweep = {
+        f"sigma = {s:g}": np.array(
+            [np.linalg.norm(solve_weighted(tasks, [1.0, 1 / k, 1 / k**2], sigma=s).x - sol.x) for k in kappas]
+        )
+        for s in (1e-6, 1e-12)
+    }
+    fig = plot_weighted_sweep(kappas, sweep)
+    paths += save_figure(fig, out / "hqp_weighted_sweep")
+    plt.close(fig)
+    return paths
