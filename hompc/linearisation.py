@@ -30,7 +30,7 @@ from hompc.errors import TaskError
 from hompc.layout import Layout
 from hompc.models import RobotModel
 
-__all__ = ["GroupPoint", "LinearisationPoint", "Plan"]
+__all__ = ["GroupPoint", "LinearisationPoint", "Plan", "position_reach"]
 
 
 @dataclass
@@ -86,6 +86,7 @@ class LinearisationPoint:
         velocities: (n_r, nc, 2) nominal planar velocities.
         last_inputs: per robot, the input applied at the previous step (nu_i,),
             or ``None`` before the first step.
+        reach_tie_first: see :meth:`reach`.
     """
 
     layout: Layout
@@ -95,6 +96,20 @@ class LinearisationPoint:
     positions: np.ndarray = field(repr=False)
     velocities: np.ndarray = field(repr=False)
     last_inputs: list[np.ndarray | None] = field(repr=False)
+    reach_tie_first: bool | None = field(default=None, repr=False)
+    _reach: np.ndarray | None = field(default=None, repr=False)
+
+    def reach(self) -> np.ndarray | None:
+        """:func:`position_reach` of this point (computed once), or ``None`` when it is not known to hold.
+
+        :class:`hompc.HOMPC` sets ``reach_tie_first`` (its rate limits' ``tie_first``) when its
+        model levels sit above every task; a point built otherwise has no reach bound.
+        """
+        if self.reach_tie_first is None:
+            return None
+        if self._reach is None:
+            self._reach = position_reach(self, tie_first=self.reach_tie_first)
+        return self._reach
 
     @classmethod
     def rollout(
@@ -385,3 +400,63 @@ def _all_finite(arrays: list[np.ndarray]) -> bool:
     if len(arrays) == 1:
         return bool(np.isfinite(np.add.reduce(arrays[0], axis=None)))
     return bool(np.isfinite(np.add.reduce(np.concatenate([a.reshape(-1) for a in arrays]))))
+
+
+#: Relative widening of the input intervals in :func:`position_reach`: the held limit rows let an
+#: input exceed its bound by the solver's hold margin (about 1e-7 relative), never by this much.
+REACH_MARGIN = 1e-6
+
+
+def position_reach(point: LinearisationPoint, *, tie_first: bool) -> np.ndarray:
+    """Upper bounds ``rho_{i,k}`` on ``||r~_{i,k}||`` for every plan the model levels allow, (n_r, nc+1).
+
+    ``r~_{i,k} = r_{i,k} - r_bar_{i,k}`` is how far robot ``i``'s planned position at step ``k``
+    may lie from the nominal one, for any ``x`` that satisfies the dynamics (2) (exactly: they
+    are the first level) and the input limits (17) and input-rate limits (18) (to the solver's
+    hold margin; these levels are always feasible, so their optimal slack is zero). From the
+    limits, ``u_{i,l}`` lies in an interval per component: the box, intersected, when the first
+    rate is tied to the last applied input ``u_{i,-1}``, with ``u_{i,-1} + (l + 1) [rate_min,
+    rate_max]``; so ``|u~_{i,l}| <= w_{i,l} = max(hi - u_bar, u_bar - lo)``, widened by
+    :data:`REACH_MARGIN`. The linearised dynamics give ``s~_{k+1} = A_k s~_k + B_k u~_k`` with
+    ``s~_0 = 0`` (the measured state), so componentwise ``|s~_{k+1}| <= |A_k| |s~_k| + |B_k| w_k``,
+    and ``rho_k`` is the norm of the position entries of that bound. Robots without a position,
+    or with an infinite limit, get ``inf``.
+
+    Used by :class:`hompc.tasks.CollisionAvoidance` to leave out rows that no allowed plan can
+    make active. Valid only while the model levels sit above the task that uses it (as
+    :class:`hompc.HOMPC` places them).
+    """
+    lay = point.layout
+    nc = lay.horizon
+    out = np.full((lay.n_robots, nc + 1), np.inf)
+    out[:, 0] = 0.0
+    for gp, group in zip(point.groups, lay.groups):
+        model = group.model
+        if model.position is None:
+            continue
+        models = [lay.fleet[i] for i in gp.robots]
+        lo = np.stack([m.input_min for m in models])[:, None, :]  # (m, 1, nu): limits may differ per robot
+        hi = np.stack([m.input_max for m in models])[:, None, :]
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))):
+            continue
+        u_bar = gp.inputs  # (m, nc, nu)
+        lo_k = np.broadcast_to(lo, u_bar.shape)
+        hi_k = np.broadcast_to(hi, u_bar.shape)
+        last = [point.last_inputs[i] for i in gp.robots]
+        r_min = np.stack([m.rate_min for m in models])[:, None, :]
+        r_max = np.stack([m.rate_max for m in models])[:, None, :]
+        if tie_first and all(u is not None for u in last) and np.all(np.isfinite(r_min) & np.isfinite(r_max)):
+            u_prev = np.stack(last)[:, None, :]
+            steps = np.arange(1, nc + 1)[None, :, None]
+            lo_k = np.maximum(lo_k, u_prev + steps * r_min)
+            hi_k = np.minimum(hi_k, u_prev + steps * r_max)
+        margin = REACH_MARGIN * np.maximum(1.0, np.maximum(np.abs(lo_k), np.abs(hi_k)))
+        w = np.maximum(hi_k - u_bar, u_bar - lo_k) + margin  # (m, nc, nu)
+        gaps = np.abs(gp.defects)  # zero for a rollout; a nominal given "along" a path has them
+        e = np.zeros((u_bar.shape[0], model.n_states))
+        pos = list(model.position)
+        for k in range(nc):
+            e = np.einsum("mij,mj->mi", np.abs(gp.A[:, k]), e) + np.einsum("mij,mj->mi", np.abs(gp.B[:, k]), w[:, k])
+            e = (e + gaps[:, k]) * (1.0 + REACH_MARGIN)
+            out[gp.robots, k + 1] = np.sqrt(np.sum(e[:, pos] ** 2, axis=1))
+    return out

@@ -350,10 +350,20 @@ class HOMPC:
 
     # -- one step --------------------------------------------------------------------
     def linearise(self, states, time: float = 0.0) -> LinearisationPoint:
-        """Nominal trajectory from the measured ``states`` (shifted previous plan, rolled out)."""
-        return LinearisationPoint.rollout(
+        """Nominal trajectory from the measured ``states`` (shifted previous plan, rolled out).
+
+        With the model levels on top (``model_tasks``, with their default selections) the point
+        carries the reach bound of :func:`hompc.linearisation.position_reach` (computed if a task
+        asks, e.g. collision avoidance to leave out rows no allowed plan can make active).
+        """
+        point = LinearisationPoint.rollout(
             self.layout, states, self._nominal_inputs, self.dt, time=time, last_inputs=self.last_inputs
         )
+        if self.model_tasks and all(
+            t.robots is None and t.steps is None for t in (self.dynamics, self.input_limits, self.rate_limits)
+        ):
+            point.reach_tie_first = self.rate_limits.tie_first
+        return point
 
     def build(self, point: LinearisationPoint) -> tuple[list[Level], list[float]]:
         """Every level's rows of eq. (3) at ``point``: solver levels and weighted-mode weights."""

@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 __all__ = ["LevelProblem", "WeightedProblem", "level_qp_arrays", "level_qp_matrices", "mv", "weighted_qp_matrices"]
 
@@ -112,7 +113,8 @@ def level_qp_arrays(AN, res, CN, gap, HN, held_gap, sigma: float):
     it does not change the optimum and keeps the QP bounded in ``mu``. A level
     without inequalities (k = 0) has no slack block: ``xi = z``.
 
-    Every argument may carry one leading batch dimension (a stack of equal-shape
+    The matrices may also be ``scipy.sparse`` (2-D): the result is then sparse too, for
+    a sparse QP solver. Every dense argument may carry one leading batch dimension (a stack of equal-shape
     blocks, :mod:`hompc.blocks`); the matrices then do too. With ``k = 0`` the
     returned ``C_hat`` and ``d_hat`` are ``HN`` and ``held_gap`` themselves.
 
@@ -120,6 +122,8 @@ def level_qp_arrays(AN, res, CN, gap, HN, held_gap, sigma: float):
         ``(Q, p, C_hat, d_hat)`` with shapes (nz+k, nz+k), (nz+k,),
         (k + k + h, nz+k), (k + k + h,) (after the batch dimension, if any).
     """
+    if sp.issparse(AN):
+        return _level_qp_sparse(AN, res, CN, gap, HN, held_gap, sigma)
     batch = AN.shape[:-2]
     nz, k, h = AN.shape[-1], CN.shape[-2], HN.shape[-2]
     ANt = np.swapaxes(AN, -1, -2)
@@ -143,6 +147,19 @@ def level_qp_arrays(AN, res, CN, gap, HN, held_gap, sigma: float):
     C_hat[..., 2 * k :, :nz] = HN
     d_hat = np.concatenate([gap, np.zeros((*batch, k)), held_gap], axis=-1)
     return Q, p, C_hat, d_hat
+
+
+def _level_qp_sparse(AN, res, CN, gap, HN, held_gap, sigma: float):
+    """:func:`level_qp_arrays` with ``scipy.sparse`` matrices (2-D; the matrices come back sparse, CSC)."""
+    nz, k = AN.shape[1], CN.shape[0]
+    G = (AN.T @ AN + sigma * sp.identity(nz)).tocsc()
+    p = AN.T @ res
+    if k == 0:
+        return G, p, sp.csc_array(HN), held_gap
+    eye = sp.identity(k, format="csc")
+    Q = sp.block_diag([G, eye], format="csc")
+    C_hat = sp.bmat([[CN, -eye], [None, -eye], [HN, None]], format="csc")
+    return Q, np.concatenate([p, np.zeros(k)]), C_hat, np.concatenate([gap, np.zeros(k), held_gap])
 
 
 def mv(M: np.ndarray, v: np.ndarray) -> np.ndarray:

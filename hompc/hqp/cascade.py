@@ -22,17 +22,25 @@ from dataclasses import dataclass
 from functools import partial
 
 import numpy as np
+import scipy.sparse as sp
 
 from hompc.backends import get_backend
 from hompc.blocks import find_blocks
 from hompc.errors import TaskError
 from hompc.hqp.block import OneBlock
 from hompc.hqp.reports import HierarchicalSolution, Record, level_reports
+from hompc.hqp.sparse import SparseBlock
 from hompc.hqp.stack import BlockStack
 from hompc.task import as_levels
 
 SPLIT_MIN_COLUMNS = 48
 """Dense hierarchies with fewer columns are solved whole (the block search would cost more than it saves)."""
+
+SPARSE_MIN_COLUMNS = 256
+"""A hierarchy that is one block takes the sparse steps (``sparse="auto"``) from this many columns on ..."""
+
+SPARSE_MAX_DENSITY = 0.05
+"""... when at most this fraction of its row entries is nonzero."""
 
 
 def cascade(work, start: int = 0) -> None:
@@ -82,6 +90,7 @@ def solve_hierarchical(
     max_hold_tolerance: float = 1e-5,
     fast_paths: bool = True,
     split: bool | str = "auto",
+    sparse: bool | str = "auto",
 ) -> HierarchicalSolution:
     """Solve a strict-priority hierarchy of tasks, eqs. (4)-(13).
 
@@ -113,6 +122,13 @@ def solve_hierarchical(
             ``"auto"`` looks for blocks when some matrix is sparse or ``n >=
             SPLIT_MIN_COLUMNS``; ``True`` always; ``False`` never (the whole
             hierarchy as one block, used to cross-check).
+        sparse: solve a hierarchy that is one block with the sparse steps of
+            :mod:`hompc.hqp.sparse` (sparse null space, level QPs by independent
+            components of their active rows): the same optima as the dense steps,
+            to round-off. ``"auto"`` when it has at least ``SPARSE_MIN_COLUMNS``
+            columns and at most ``SPARSE_MAX_DENSITY`` nonzero entries (fleets
+            whose robots interact, e.g. collision avoidance between all pairs);
+            ``True`` always; ``False`` never. Needs ``fast_paths``.
 
     Returns:
         A :class:`HierarchicalSolution` with ``x`` and a per-level report.
@@ -131,6 +147,8 @@ def solve_hierarchical(
         raise TaskError(f"tau must be non-negative and finite, got {tau}")
     if split not in (True, False, "auto"):
         raise TaskError(f"split must be True, False or 'auto', got {split!r}")
+    if sparse not in (True, False, "auto"):
+        raise TaskError(f"sparse must be True, False or 'auto', got {sparse!r}")
     t_start = time.perf_counter()
     stacked = [lev.stacked() for lev in levs]
     n, L = levs[0].n, len(levs)
@@ -140,9 +158,12 @@ def solve_hierarchical(
     opts = Options(be, be_name, sigma, tau, hold_tolerance, drop_tolerance, max_hold_tolerance, fast_paths, levs)
     out = Record(n, L)
     if blocks is None:
-        if not all(type(t.A) is np.ndarray and type(t.C) is np.ndarray for t in stacked):
-            stacked = [t.dense() for t in stacked]
-        cascade(OneBlock([(t.A, t.b, t.C, t.d) for t in stacked], None, opts, out))
+        if fast_paths and sparse is not False and (sparse is True or _sparse_enough(stacked, n)):
+            cascade(SparseBlock([(t.A, t.b, t.C, t.d) for t in stacked], opts, out))
+        else:
+            if not all(type(t.A) is np.ndarray and type(t.C) is np.ndarray for t in stacked):
+                stacked = [t.dense() for t in stacked]
+            cascade(OneBlock([(t.A, t.b, t.C, t.d) for t in stacked], None, opts, out))
         n_blocks = 1
     else:
         for group in blocks.groups:
@@ -154,3 +175,15 @@ def solve_hierarchical(
     x = out.x_global[-1].copy()
     total = time.perf_counter() - t_start
     return HierarchicalSolution(x, partial(level_reports, levs, stacked, out), be_name, sigma, tau, total, n_blocks)
+
+
+def _sparse_enough(stacked, n: int) -> bool:
+    """Whether one block of ``n`` columns goes to the sparse steps (see ``sparse`` of :func:`solve_hierarchical`)."""
+    if n < SPARSE_MIN_COLUMNS:
+        return False
+    entries = nonzero = 0
+    for t in stacked:
+        for M in (t.A, t.C):
+            entries += M.shape[0] * n
+            nonzero += M.nnz if sp.issparse(M) else int(np.count_nonzero(M))
+    return entries > 0 and nonzero <= SPARSE_MAX_DENSITY * entries

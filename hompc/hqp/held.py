@@ -18,6 +18,7 @@ its margin: strict priority would be lost, and the solver says so instead of goi
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from hompc.errors import SolverError
 
@@ -42,6 +43,18 @@ def row_norms(C_all, drops: list, drop_tolerance: float) -> tuple[np.ndarray, np
         norm = np.sqrt(np.einsum("ij,ij->i", C_all, C_all))
         drops.append((norm, drop_tolerance * np.maximum(norm, 1e-300)))
     return drops[0]
+
+
+def as_csr(M) -> sp.csr_array:
+    """``M`` as a ``csr_array`` (no copy when it already is one)."""
+    return M if type(M) is sp.csr_array else sp.csr_array(M)
+
+
+def row_norms_sparse(M) -> np.ndarray:
+    """``||m_i||`` of every row of a sparse matrix."""
+    M = as_csr(M)
+    rows = np.repeat(np.arange(M.shape[0]), np.diff(M.indptr))
+    return np.sqrt(np.bincount(rows, weights=M.data * M.data, minlength=M.shape[0]))
 
 
 def hold_scale(bound: np.ndarray) -> np.ndarray:

@@ -30,7 +30,7 @@ import numpy as np
 from hompc.errors import TaskError
 from hompc.linearisation import LinearisationPoint
 from hompc.task import Task
-from hompc.tasks.base import FleetTask, Scatter, Selection, all_pairs, cached, resolve_pairs, rows_task
+from hompc.tasks.base import FleetTask, Scatter, Selection, all_pairs, cached, resolve_pairs, rows_task, scatter
 
 __all__ = ["ObstacleAvoidance", "CollisionAvoidance", "LINEARISATIONS"]
 
@@ -143,6 +143,20 @@ class CollisionAvoidance(FleetTask):
         robots, steps, name: see :class:`~hompc.tasks.base.FleetTask`.
 
     Shapes: ``C`` in R^{(P q) x n}, ``d`` in R^{P q}; rows ordered pair, step.
+
+    **Rows that cannot matter** (``prune=True``, the default). Where the linearisation point
+    carries a reach bound (:meth:`hompc.linearisation.LinearisationPoint.reach`: the model
+    levels of :class:`hompc.HOMPC` sit above this task, so every plan keeps the dynamics, the
+    input limits and the rate limits), ``||r~_{i,k}|| <= rho_{i,k}`` for every plan. The row of
+    pair ``(i, j)`` at step ``k`` then holds with room to spare for every plan when
+
+        alpha ||delta_bar|| (rho_{i,k} + rho_{j,k}) < ||delta_bar||^2 - d_s^2
+
+    (Cauchy-Schwarz on its left-hand side): it can be neither violated nor active, so leaving
+    it out changes no level's optimum, and the rows written are those of the pairs and steps
+    that fail this test. The test is on the linearised row itself (the tangent half-plane the
+    QP sees, stricter than the disc). :attr:`last_rows` records ``(rows written, rows of all
+    pairs)`` of the last call.
     """
 
     needs_position = True
@@ -154,6 +168,7 @@ class CollisionAvoidance(FleetTask):
         *,
         pairs=None,
         linearisation: str = "taylor",
+        prune: bool = True,
         robots=None,
         steps=None,
         name: str | None = None,
@@ -165,6 +180,8 @@ class CollisionAvoidance(FleetTask):
         self.pairs = pairs
         self.alpha = _alpha(linearisation, self.name)
         self.linearisation = linearisation
+        self.prune = bool(prune)
+        self.last_rows = (0, 0)
 
     pairs = Selection("Explicit robot pairs, or ``None`` (all pairs of ``robots``).")
 
@@ -184,12 +201,45 @@ class CollisionAvoidance(FleetTask):
         lay = point.layout
         plan = cached(self.cache(lay), "rows", lambda: self._structure(lay))
         if plan is None:
+            self.last_rows = (0, 0)
             return Task._rows(self.name, lay.n)
         pattern, index_i, index_j = plan
         delta = point.positions[index_i] - point.positions[index_j]  # (P, q, 2)
+        d = np.sum(delta**2, axis=-1) - self.distance**2  # (P, q)
+        reach = point.reach() if self.prune else None
+        if reach is not None:
+            room = self.alpha * np.sqrt(np.sum(delta**2, axis=-1)) * (reach[index_i] + reach[index_j])
+            keep = ~(room < d * (1.0 - 1e-9) - 1e-12)  # NaN (no bound) keeps the row
+            self.last_rows = (int(np.count_nonzero(keep)), keep.size)
+            if not keep.all():
+                return self._kept_rows(lay, plan, delta, d, keep)
+        else:
+            self.last_rows = (d.size, d.size)
         C = pattern(np.concatenate([(-self.alpha * delta).ravel(), (self.alpha * delta).ravel()]))
-        d = (np.sum(delta**2, axis=-1) - self.distance**2).ravel()
-        return rows_task(self.name, lay.n, C=C, d=d)
+        return rows_task(self.name, lay.n, C=C, d=d.ravel())
+
+    def _kept_rows(self, lay, plan, delta, d, keep) -> Task:
+        """The rows of the (pair, step) entries in ``keep``, in the usual order (pair, step)."""
+        _, index_i, index_j = plan
+        cols_i = cached(self.cache(lay), "cols", lambda: self._columns(lay))
+        ci, cj = cols_i
+        r = int(np.count_nonzero(keep))
+        rows = np.broadcast_to(np.arange(r)[:, None], (r, 2))
+        a = self.alpha * delta[keep]  # (r, 2)
+        C = scatter(
+            r,
+            lay.n,
+            np.concatenate([rows, rows], axis=1),
+            np.concatenate([ci[keep], cj[keep]], axis=1),
+            np.concatenate([-a, a], axis=1),
+        )
+        return rows_task(self.name, lay.n, C=C, d=d[keep])
+
+    def _columns(self, lay):
+        """The position columns of both robots of every (pair, step): two (P, q, 2) arrays."""
+        pairs = self.select_pairs(lay.fleet)
+        steps = self.select_steps(lay.horizon)
+        return lay.position_columns[pairs[:, 0]][:, steps], lay.position_columns[pairs[:, 1]][:, steps]
 
     def _structure(self, lay):
         """Scatter pattern of the rows (pair, step) and the indices of the two robots' positions."""

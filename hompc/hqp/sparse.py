@@ -1,0 +1,148 @@
+"""The steps of the cascade on one large, sparse block: fleets whose robots interact.
+
+Collision avoidance between every pair of robots ties the whole fleet into one block
+(:mod:`hompc.blocks` finds no split), so the block steps of :class:`hompc.hqp.block.OneBlock`
+would work on dense ``n x n`` matrices. Yet such a hierarchy is sparse in two ways that
+:class:`SparseBlock` keeps:
+
+* **Structure.** The rows touch a few robots each and the dynamics make the null-space basis
+  ``N`` block diagonal, one block per robot. ``A_p``, ``C_p`` and ``N`` are kept as
+  ``scipy.sparse`` matrices. The closed form and the null space of an equality level come from
+  the SVDs of the independent blocks of ``A_p N_{p-1}`` (the connected components of its
+  row-column graph), the same computation as one SVD of the whole matrix (the argument of
+  :func:`hompc.hqp.nullspace.blockwise_first_level`).
+* **Activity.** Of the many collision rows only those of robots in contact are active. A level
+  QP (8) is solved by constraint generation (:func:`hompc.hqp.level_qp.solve_sparse_level`): the
+  QP of a working set of rows splits into independent components wherever no row of the set
+  couples them, and each component is a small dense QP. Rows left out that the answer violates
+  join the set, until none does: then the answer is the optimum of the whole level QP.
+
+The answers are those of the dense steps up to round-off (same optima, computed in other
+pieces), not bit for bit. :func:`hompc.solve_hierarchical` takes this path for one large block
+with sparse rows (``sparse="auto"``); ``sparse=False`` or ``fast_paths=False`` keep the dense
+steps, which the tests compare against.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.sparse as sp
+
+from hompc.hqp import level_qp
+from hompc.hqp.block import OneBlock
+from hompc.hqp.held import as_csr, hold_scale, priority_lost, row_norms_sparse
+from hompc.hqp.level_qp import LevelAnswer
+
+__all__ = ["SparseBlock"]
+
+
+class SparseBlock(OneBlock):
+    """Eqs. (4)-(13) on the whole ``x`` with sparse rows and a sparse null-space basis.
+
+    The state is that of :class:`~hompc.hqp.block.OneBlock` (``x``, ``N``, the stacked
+    inequality rows ``C_all`` with their held bounds), with ``C_all``, ``A_p``, ``C_p`` and
+    ``N`` sparse. The drop test of a held row runs only where an answer would raise it (a row
+    that no longer touches a free variable cannot move, so every other row passes without it).
+    """
+
+    def __init__(self, levels, opts, out) -> None:
+        self.levels = [(as_csr(A), b, as_csr(C), d) for A, b, C, d in levels]
+        self.cols, self.opts, self.out = None, opts, out
+        self.n_levels = len(levels)
+        self.nb = levels[0][0].shape[1]
+        self.x = np.zeros(self.nb)
+        self.N = None  # identity until the first equality level
+        self.off = [0]
+        for lev in self.levels:
+            self.off.append(self.off[-1] + lev[2].shape[0])
+        total = self.off[-1]
+        self.C_all = as_csr(sp.vstack([lev[2] for lev in self.levels], format="csr"))
+        self.Cx_all = np.zeros(total)  # C x at the current x for the first `valid` rows
+        self.valid = total
+        self.bound_all = np.zeros(total)
+        self.held_of: list[tuple[int, int, int]] = []
+        self.eq_held: list[int] = []
+        self.steps: list[tuple] = []
+        self._norms = None  # ||c|| of every stacked row, when first needed
+
+    solve_level_qp = level_qp.solve_sparse_level
+    """Eq. (8): :func:`hompc.hqp.level_qp.solve_sparse_level`."""
+
+    def drop_test(self) -> np.ndarray:
+        """(h,) the held rows that still touch a free variable (every held row)."""
+        return self.touching(np.arange(self.h))
+
+    def touching(self, rows: np.ndarray) -> np.ndarray:
+        """For held ``rows``: whether ``||c N|| > drop_tolerance ||c||`` (the row still touches a free variable)."""
+        if rows.size == 0:
+            return np.ones(0, dtype=bool)
+        if self._norms is None:
+            self._norms = row_norms_sparse(self.C_all)
+        CN = self.C_all[rows] if self.N is None else self.C_all[rows] @ self.N
+        limit = self.opts.drop_tolerance * np.maximum(self._norms[rows], 1e-300)
+        return row_norms_sparse(CN) > limit
+
+    def check_held(self, a: LevelAnswer) -> None:
+        """Strict priority: no held row that still touches a free variable rises beyond its hold margin."""
+        h = self.h
+        if a.dx is None:
+            a.dx = a.z if self.N is None else self.N @ a.z
+        self.x_new = self.x + a.dx
+        if a.Cx_new is None:
+            a.Cx_new = self.C_all[: h + self.k] @ self.x_new
+        if not h or a.checked:
+            return
+        if a.scale is None:
+            a.scale = hold_scale(self.bound_all[:h])
+        allowed = (a.tol + 1e-7) * a.scale
+        excess = a.Cx_new[:h] - self.bound_all[:h]
+        over = np.flatnonzero(excess > allowed)
+        if over.size:
+            over = over[self.touching(over)]  # a dropped row is not checked: it cannot move
+        if over.size:
+            worst = int(over[np.argmax(excess[over] - allowed[over])])
+            priority_lost(self.i, worst, excess[worst], allowed[worst], self.held_of, None, self.opts)
+
+    def restrict_null_space(self) -> None:
+        """Eqs. (5)-(7) by the independent blocks of ``A_p N_{p-1}``; ``N`` stays sparse."""
+        self.rank = 0
+        if not (self.m and self.nz > 0):
+            return
+        if self.factors is None:
+            M = self.A if self.N is None else self.A @ self.N
+            _, self.factors = level_qp.components_closed_form(M, np.zeros(self.m), self.opts.sigma, self.opts.tau)
+        V, self.rank = self.factors
+        self.N = V if self.N is None else as_csr(self.N @ V)
+        self.eq_held.append(self.i)
+
+    def settle(self) -> None:
+        """Held and dropped rows per level and the drift bounds (see :meth:`OneBlock.settle`), sparse."""
+        opts, out = self.opts, self.out
+        if self._norms is None:
+            self._norms = row_norms_sparse(self.C_all)
+        norm = self._norms
+        row_allow = np.zeros(self.C_all.shape[0])
+        eq_allow = np.zeros(self.n_levels)
+        for i, h, keep, N, scale, tol_used, step, n_eq in self.steps:
+            for j in self.eq_held[:n_eq]:
+                eq_allow[j] += opts.tau * step
+            if not h:
+                continue
+            CN = self.C_all[:h] if N is None else self.C_all[:h] @ N
+            keep = row_norms_sparse(CN) > opts.drop_tolerance * np.maximum(norm[:h], 1e-300)
+            n_held = int(np.count_nonzero(keep))
+            if n_held < h:
+                row_allow[:h][~keep] += opts.drop_tolerance * norm[:h][~keep] * step
+            if n_held:
+                if scale is None:
+                    scale = hold_scale(self.bound_all[:h])
+                row_allow[:h] += np.where(keep, (tol_used + 1e-7) * scale, 0.0)
+            out.held[i] += n_held
+            out.dropped[i] += h - n_held
+        bound = eq_allow
+        for lvl, lo, hi in self.held_of:
+            seg = row_allow[lo:hi]
+            bound[lvl] += math.sqrt(float(seg @ seg))
+        out.bound_sq += bound * bound

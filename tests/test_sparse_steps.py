@@ -1,0 +1,123 @@
+"""The sparse steps (hompc.hqp.sparse) solve the hierarchy the dense steps solve.
+
+Coupled fleets (collision avoidance between every pair) make one block; the sparse steps keep
+the null space sparse and solve each level QP by the independent components of its active rows.
+They must give the dense steps' per-level results: on random hierarchies, on hierarchies captured
+from antipodal circle swaps, and with or without the collision rows that the reach bound leaves out.
+"""
+
+import numpy as np
+import pytest
+
+from hompc import HOMPC, Omnidirectional, Task, Unicycle, solve_hierarchical
+from hompc.check import solution_scale
+from hompc.linearisation import position_reach
+from hompc.random_tasks import build, random_spec
+from hompc.sim import plant_step
+from hompc.tasks import CollisionAvoidance, Goal, InputMinimisation
+
+
+def _per_level_gap(a, b) -> float:
+    """Largest difference of the per-level residuals (at the level and at the end) and of x, relative."""
+    diffs = [float(np.max(np.abs(a.x - b.x)))]
+    for x, y in zip(a.levels, b.levels):
+        diffs += [
+            abs(x.eq_residual - y.eq_residual),
+            abs(x.ineq_violation - y.ineq_violation),
+            abs(x.eq_residual_at_level - y.eq_residual_at_level),
+            abs(x.ineq_violation_at_level - y.ineq_violation_at_level),
+        ]
+        assert x.rank == y.rank and x.nullspace_dim == y.nullspace_dim, (x.name, x.rank, y.rank)
+    return max(diffs) / max(solution_scale(a), solution_scale(b))
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_sparse_steps_equal_the_dense_steps_on_random_hierarchies(seed):
+    rng = np.random.default_rng(seed)
+    tasks = build(random_spec(rng, max_n=8, max_levels=10))
+    dense = solve_hierarchical(tasks, sparse=False, split=False)
+    sparse = solve_hierarchical(tasks, sparse=True, split=False)
+    sparse.check_priority()
+    assert _per_level_gap(sparse, dense) <= 1e-6
+
+
+def _swap(n_robots: int, fleet: str = "omni", prune: bool = True):
+    R = max(3.0, 0.25 * n_robots)
+    rng = np.random.default_rng(0)
+    ang = 2 * np.pi * np.arange(n_robots) / n_robots + np.deg2rad(rng.uniform(-2, 2, n_robots))
+    start = np.stack([R * np.cos(ang), R * np.sin(ang)], axis=1)
+    if fleet == "omni":
+        models = [Omnidirectional() for _ in range(n_robots)]
+        states = [p.copy() for p in start]
+    else:
+        models = [Unicycle(discretisation="midpoint") if i % 2 == 0 else Omnidirectional() for i in range(n_robots)]
+        states = [np.array([*p, np.arctan2(-p[1], -p[0])]) if i % 2 == 0 else p.copy() for i, p in enumerate(start)]
+    collision = CollisionAvoidance(0.5, prune=prune)
+    rest = InputMinimisation(steps=[-1], name="rest at the horizon end")
+    levels = [rest, collision, Goal(-start), InputMinimisation()]
+    return HOMPC(models, levels, horizon=4, dt=0.05), states, collision
+
+
+@pytest.mark.parametrize("n_robots, fleet", [(10, "omni"), (20, "omni"), (10, "mixed")])
+def test_sparse_steps_equal_the_dense_steps_along_a_circle_swap(n_robots, fleet):
+    """Every fourth step of a 2 s swap: the same per-level results, dense or sparse, pruned or all pairs."""
+    mpc, states, collision = _swap(n_robots, fleet)
+    worst, kept = 0.0, []
+    for k in range(40):
+        res = mpc.step(states, time=k * mpc.dt)
+        if k % 4 == 0:
+            pruned, _ = mpc.build(res.point)
+            kept.append(collision.last_rows)
+            collision.prune = False
+            everything, _ = mpc.build(res.point)
+            collision.prune = True
+            dense = solve_hierarchical(everything, sparse=False)
+            for levels in (pruned, everything):
+                sparse = solve_hierarchical(levels, sparse=True)
+                sparse.check_priority()
+                worst = max(worst, _per_level_gap(sparse, dense))
+        states = plant_step(mpc, states, res.inputs)
+    assert worst <= 1e-6, worst
+    assert any(rows < total for rows, total in kept), "the reach bound left no row out"
+
+
+def test_the_reach_bound_holds_for_random_plans_within_the_limits():
+    """Plans drawn inside the input box and the rate limits never leave the reach bound."""
+    mpc, states, _ = _swap(6, "mixed")
+    rng = np.random.default_rng(3)
+    for k in range(6):
+        res = mpc.step(states, time=k * mpc.dt)
+        point = res.point
+        reach = position_reach(point, tie_first=True)
+        for i, model in enumerate(mpc.fleet):
+            gp, slot = point.group_point(i)
+            A, B = gp.A[slot], gp.B[slot]
+            u_bar = gp.inputs[slot]
+            for _ in range(50):
+                u = np.empty_like(u_bar)
+                prev = point.last_inputs[i]
+                for step in range(u.shape[0]):
+                    lo = np.maximum(model.input_min, prev + model.rate_min)
+                    hi = np.minimum(model.input_max, prev + model.rate_max)
+                    u[step] = rng.uniform(lo, hi)
+                    prev = u[step]
+                s = np.zeros(model.n_states)
+                for step in range(u.shape[0]):
+                    s = A[step] @ s + B[step] @ (u[step] - u_bar[step])
+                    assert np.linalg.norm(s[list(model.position)]) <= reach[i, step + 1] + 1e-12
+        states = plant_step(mpc, states, res.inputs)
+
+
+def test_sparse_steps_report_what_the_dense_steps_report():
+    """Held and dropped rows, ranks and drift bounds are diagnostics of the same computation."""
+    tasks = [
+        Task(A=np.eye(6)[:3], b=[1.0, 2.0, 3.0], name="eq"),
+        Task(C=np.vstack([np.eye(6), -np.eye(6)]), d=np.full(12, 0.5), name="box"),
+        Task(A=np.ones((1, 6)), b=[10.0], name="sum"),
+    ]
+    a, b = solve_hierarchical(tasks, sparse=True), solve_hierarchical(tasks, sparse=False)
+    assert [r.held_rows for r in a.levels] == [r.held_rows for r in b.levels]
+    assert [r.dropped_rows for r in a.levels] == [r.dropped_rows for r in b.levels]
+    bounds_a, bounds_b = [r.drift_bound for r in a.levels], [r.drift_bound for r in b.levels]
+    np.testing.assert_allclose(bounds_a, bounds_b, rtol=1e-6, atol=1e-15)
+    a.check_priority()
