@@ -637,9 +637,9 @@ def _solve_big(i, M, res, CN, gap, HN, held_gap, opts, cols, z, used, memo, ids)
             return
     Q, p, G, rhs = level_qp_arrays(Mc, res[rm], Cc, gap[rc], Hc, held_gap[rh], opts.sigma)
     nb = cols.size
-    xi = _piqp_polished(Q, p, G, rhs)
+    xi, solver = _piqp_polished(Q, p, G, rhs), "piqp (sparse) + quadprog"
     if xi is not None:
-        zc, solver = xi[:nb], "piqp (sparse) + quadprog"
+        zc = xi[:nb]
     else:
         keep = np.ones(rh.size, bool)
         zc, _tol, solver = full(
@@ -673,16 +673,19 @@ def _piqp_polished(Q, p, G, rhs) -> np.ndarray | None:
     xi = _piqp_sparse(Q, p, G, rhs)
     if xi is None:
         return None
-    m = G.shape[0]
-    if m == 0:
+    if G.shape[0] == 0:
         return xi
-    scale = np.maximum(1.0, np.abs(rhs))
     G = sp.csr_array(G)
-    active = rhs - G @ xi <= 1e-6 * scale
-    Qd = Q.toarray()
-    for _ in range(10):
+    return _polish(Q.toarray(), p, G, rhs, rhs - G @ xi <= 1e-6 * np.maximum(1.0, np.abs(rhs)))
+
+
+def _polish(Q: np.ndarray, p, G, rhs, active: np.ndarray, rounds: int = 20) -> np.ndarray | None:
+    """quadprog with the rows ``active`` of ``G xi <= rhs``, violated rows added until none is (or ``None``)."""
+    scale = np.maximum(1.0, np.abs(rhs))
+    active = active.copy()
+    for _ in range(rounds):
         rows = np.flatnonzero(active)
-        exact = _quadprog(Qd, p, G[rows].toarray(), rhs[rows])
+        exact = _quadprog(Q, p, G[rows].toarray(), rhs[rows])
         if exact is None or not np.isfinite(exact).all():
             return None
         over = ~active & (G @ exact > rhs + 1e-12 * scale)
