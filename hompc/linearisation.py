@@ -100,7 +100,7 @@ class LinearisationPoint:
     _reach: np.ndarray | None = field(default=None, repr=False)
 
     def reach(self) -> np.ndarray | None:
-        """:func:`position_reach` of this point (computed once), or ``None`` when it is not known to hold.
+        """:func:`hompc.linearisation.position_reach` of this point (once), or ``None`` if it may not hold.
 
         :class:`hompc.HOMPC` sets ``reach_tie_first`` (its rate limits' ``tie_first``) when its
         model levels sit above every task; a point built otherwise has no reach bound.
@@ -417,7 +417,7 @@ def position_reach(point: LinearisationPoint, *, tie_first: bool) -> np.ndarray:
     limits, ``u_{i,l}`` lies in an interval per component: the box, intersected, when the first
     rate is tied to the last applied input ``u_{i,-1}``, with ``u_{i,-1} + (l + 1) [rate_min,
     rate_max]``; so ``|u~_{i,l}| <= w_{i,l} = max(hi - u_bar, u_bar - lo)``, widened by
-    :data:`REACH_MARGIN`. The linearised dynamics give ``s~_{k+1} = A_k s~_k + B_k u~_k`` with
+    ``REACH_MARGIN``. The linearised dynamics give ``s~_{k+1} = A_k s~_k + B_k u~_k`` with
     ``s~_0 = 0`` (the measured state), so componentwise ``|s~_{k+1}| <= |A_k| |s~_k| + |B_k| w_k``,
     and ``rho_k`` is the norm of the position entries of that bound. Robots without a position,
     or with an infinite limit, get ``inf``.

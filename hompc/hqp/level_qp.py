@@ -581,7 +581,7 @@ def solve_components(i, M, res, CN, gap, HN, held_gap, opts, memo=None, ids=None
     is eqs. (9)-(12) by :func:`hompc.qp.level_qp_arrays`: a small component (dense, components
     of equal shape stacked) by quadprog; a large one (``SPARSE_QP_MIN_COLUMNS`` coordinates or
     more: robots in contact, a jam) sparse, by PIQP's sparse interior point, whose active rows
-    quadprog then solves exactly (:func:`_piqp_polished`). If the solvers refuse, the full QP
+    quadprog then solves exactly (``_piqp_polished``). If the solvers refuse, the full QP
     of that component goes through the backend with the retry ladder (:func:`full`).
 
     ``memo`` (a dict) keeps each component's answer under its columns and the row ids ``ids =

@@ -118,7 +118,10 @@ class SparseBlock(OneBlock):
         self.eq_held.append(self.i)
 
     def settle(self) -> None:
-        """Held and dropped rows per level and the drift bounds (see :meth:`OneBlock.settle`), sparse."""
+        """Held and dropped rows per level and the drift bounds, sparse.
+
+        As :meth:`hompc.hqp.block.OneBlock.settle`.
+        """
         opts, out = self.opts, self.out
         if self._norms is None:
             self._norms = row_norms_sparse(self.C_all)

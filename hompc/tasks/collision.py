@@ -155,7 +155,7 @@ class CollisionAvoidance(FleetTask):
     (Cauchy-Schwarz on its left-hand side): it can be neither violated nor active, so leaving
     it out changes no level's optimum, and the rows written are those of the pairs and steps
     that fail this test. The test is on the linearised row itself (the tangent half-plane the
-    QP sees, stricter than the disc). :attr:`last_rows` records ``(rows written, rows of all
+    QP sees, stricter than the disc). ``last_rows`` records ``(rows written, rows of all
     pairs)`` of the last call.
     """
 
