@@ -59,8 +59,11 @@ def _swap(n_robots: int, fleet: str = "omni", prune: bool = True):
 
 
 @pytest.mark.parametrize("n_robots, fleet", [(10, "omni"), (20, "omni"), (10, "mixed")])
-def test_sparse_steps_equal_the_dense_steps_along_a_circle_swap(n_robots, fleet):
+def test_sparse_steps_equal_the_dense_steps_along_a_circle_swap(n_robots, fleet, monkeypatch):
     """Every fourth step of a 2 s swap: the same per-level results, dense or sparse, pruned or all pairs."""
+    import hompc.tasks.collision
+
+    monkeypatch.setattr(hompc.tasks.collision, "PRUNE_MIN_ROWS", 0)  # prune small fleets too
     mpc, states, collision = _swap(n_robots, fleet)
     worst, kept = 0.0, []
     for k in range(40):

@@ -36,6 +36,9 @@ __all__ = ["ObstacleAvoidance", "CollisionAvoidance", "LINEARISATIONS"]
 
 LINEARISATIONS = ("taylor", "paper")
 
+PRUNE_MIN_ROWS = 256
+"""Fewer pair rows than this are all written: the reach bound would cost more than it saves."""
+
 
 def _alpha(form: str, name: str) -> float:
     if form not in LINEARISATIONS:
@@ -155,7 +158,8 @@ class CollisionAvoidance(FleetTask):
     (Cauchy-Schwarz on its left-hand side): it can be neither violated nor active, so leaving
     it out changes no level's optimum, and the rows written are those of the pairs and steps
     that fail this test. The test is on the linearised row itself (the tangent half-plane the
-    QP sees, stricter than the disc). ``last_rows`` records ``(rows written, rows of all
+    QP sees, stricter than the disc). Below ``PRUNE_MIN_ROWS`` rows every row is written (the
+    bound costs more than it saves there). ``last_rows`` records ``(rows written, rows of all
     pairs)`` of the last call.
     """
 
@@ -206,7 +210,7 @@ class CollisionAvoidance(FleetTask):
         pattern, index_i, index_j = plan
         delta = point.positions[index_i] - point.positions[index_j]  # (P, q, 2)
         d = np.sum(delta**2, axis=-1) - self.distance**2  # (P, q)
-        reach = point.reach() if self.prune else None
+        reach = point.reach() if self.prune and d.size >= PRUNE_MIN_ROWS else None
         if reach is not None:
             room = self.alpha * np.sqrt(np.sum(delta**2, axis=-1)) * (reach[index_i] + reach[index_j])
             keep = ~(room < d * (1.0 - 1e-9) - 1e-12)  # NaN (no bound) keeps the row
