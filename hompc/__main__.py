@@ -54,6 +54,7 @@ def _cmd_run(args) -> int:
         "fleet": args.fleet,
         "order": args.order,
         "switch": args.switch,
+        "formulation": args.formulation,
     }
     try:
         result = scenarios.run(args.scenario, **given)
@@ -86,6 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--fleet")
     p.add_argument("--order")
     p.add_argument("--switch", help="coverage-charging: battery (default) or fixed (15 s)")
+    p.add_argument("--formulation", help="paper (default: the equations as printed) or authors (as the authors' code)")
     p.add_argument("--out", default="results")
     p.set_defaults(func=_cmd_run)
     p = sub.add_parser("check", help="cross-check the backends and the reference on random hierarchies")

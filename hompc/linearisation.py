@@ -30,7 +30,7 @@ from hompc.errors import TaskError
 from hompc.layout import Layout
 from hompc.models import RobotModel
 
-__all__ = ["GroupPoint", "LinearisationPoint", "Plan"]
+__all__ = ["GroupPoint", "Lookahead", "LinearisationPoint", "Plan"]
 
 
 @dataclass
@@ -57,6 +57,27 @@ class GroupPoint:
     def defects(self) -> np.ndarray:
         """Shooting gaps ``F(s_bar_k, u_bar_k) - s_bar_{k+1}``, (m, nc, ns); zero for a rollout."""
         return self.next_states - self.states[:, 1:]
+
+
+@dataclass(frozen=True)
+class Lookahead:
+    """The one-step prediction from each horizon state, for the ``m`` robots of one type.
+
+    For state step ``j = 1..nc`` (array index ``j - 1``), with ``F`` the discrete
+    model (eq. 16 or the mid-point rule)::
+
+        next_states[:, j-1] = F(s_bar_j, u_bar_{j-1})
+        A[:, j-1] = dF/ds (s_bar_j, u_bar_{j-1})      B[:, j-1] = dF/du (s_bar_j, u_bar_{j-1})
+
+    Shapes: ``next_states`` (m, nc, ns), ``A`` (m, nc, ns, ns), ``B`` (m, nc, ns, nu).
+    A task row on ``F_c(s_j, u_{j-1}) = value`` is then, to first order,
+    ``A[c] s~_j + B[c] u~_{j-1} = value - next_states[c]``: the nominal state ``s_bar_j``
+    moved one more step with the input that led to it.
+    """
+
+    next_states: np.ndarray
+    A: np.ndarray
+    B: np.ndarray
 
 
 @dataclass
@@ -95,6 +116,7 @@ class LinearisationPoint:
     positions: np.ndarray = field(repr=False)
     velocities: np.ndarray = field(repr=False)
     last_inputs: list[np.ndarray | None] = field(repr=False)
+    _lookahead: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @classmethod
     def rollout(
@@ -184,6 +206,22 @@ class LinearisationPoint:
             velocities=velocities,
             last_inputs=last,
         )
+
+    def lookahead(self, group: int) -> Lookahead:
+        """``F(s_bar_j, u_bar_{j-1})`` and its Jacobians, ``j = 1..nc``, for robot type ``group``.
+
+        Computed on the first call (one mapped CasADi call for the group, or
+        numpy for affine models) and kept with this point; tasks with
+        ``rows="state"`` never call it.
+
+        Args:
+            group: index into :attr:`groups` (``layout.group_of[robot]``).
+        """
+        hit = self._lookahead.get(group)
+        if hit is None:
+            gp = self.groups[group]
+            hit = self._lookahead[group] = _lookahead(self.layout.groups[group].model, gp.states, gp.inputs, self.dt)
+        return hit
 
     # -- per-robot views -----------------------------------------------------------
     def group_point(self, robot: int) -> tuple[GroupPoint, int]:
@@ -291,6 +329,19 @@ def _linearise(model: RobotModel, kind: str, states: np.ndarray, inputs: np.ndar
         pieces.append(flat[start : start + rows * cols].reshape(cols, rows).T)
         start += rows * cols
     return model._unpack(pieces, m, nc)
+
+
+def _lookahead(model: RobotModel, states: np.ndarray, inputs: np.ndarray, dt: float) -> Lookahead:
+    """:class:`Lookahead` of one type from its nominal ``states`` (m, nc+1, ns) and ``inputs`` (m, nc, nu).
+
+    The linearisation "along" a trajectory evaluates ``F`` and its Jacobians at
+    ``(S[:, k], U[:, k])``, ``k = 0..nc-1``; given the states shifted by one step
+    (``S[:, k] = s_bar_{k+1}``; the last column is padding, never read) it is
+    exactly the lookahead. Same path (packed or affine) as the nominal linearisation.
+    """
+    shifted = np.concatenate([states[:, 1:], states[:, -1:]], axis=1)
+    out = _linearise(model, "along", shifted, inputs, dt)
+    return Lookahead(next_states=out["next_states"], A=out["A"], B=out["B"])
 
 
 def _affine(fns, kind: str, states: np.ndarray, inputs: np.ndarray, dt: float) -> dict:

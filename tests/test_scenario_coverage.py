@@ -9,7 +9,7 @@ import pytest
 
 from hompc import scenarios
 from hompc.errors import TaskError
-from hompc.scenarios.coverage_charging import lloyd_reference, stations
+from hompc.scenarios.coverage_charging import initial_states, lloyd_reference, parameters, run, stations
 from hompc.voronoi import coverage_cost, voronoi_centroids
 
 FLEETS = ("6u", "4u2o")
@@ -136,7 +136,13 @@ def test_result_json_holds_scenario_options_kpis_and_timing(runs, tmp_path):
     paths = runs("4u2o").save(tmp_path)
     data = json.loads((tmp_path / "result.json").read_text())
     assert data["scenario"] == "coverage-charging"
-    assert data["options"] == {"method": "hierarchical", "kappa": None, "fleet": "4u2o", "switch": "battery"}
+    assert data["options"] == {
+        "method": "hierarchical",
+        "kappa": None,
+        "fleet": "4u2o",
+        "switch": "battery",
+        "formulation": "paper",
+    }
     for key in (
         "coverage_cost",
         "min_inter_robot_distance_m",
@@ -157,3 +163,20 @@ def test_stations_sit_at_the_corners_and_options_are_checked():
     np.testing.assert_array_equal(stations(6)[:4], [[-19, -19], [-19, 19], [19, -19], [19, 19]])
     with pytest.raises(TaskError, match="6u, 4u2o"):
         scenarios.get("coverage-charging").resolve(fleet="3u")
+
+
+def test_authors_formulation_charges_robots_0_and_1_after_the_fixed_switch():
+    """formulation="authors": fixed 15 s switch, charging tasks only for robots 0 and 1, both docked at 25 s."""
+    res = run(formulation="authors")
+    assert res.options["switch"] == "fixed" and res.options["formulation"] == "authors"
+    assert [e.time for e in res.sim.events if e.kind == "priority"] == [15.0]
+    assert {n for names in res.sim.level_names for n in names} >= {"charge 0+charge 1"}
+    assert all(d < 1e-3 for d in res.kpis["station_distance_m"].values()), res.kpis["station_distance_m"]
+
+
+def test_authors_initial_draw_is_the_legacy_generator_order():
+    """initial_draw="authors": 2 draws per robot skipped, then (x, y, theta) per unicycle from RandomState(0)."""
+    legacy = np.random.RandomState(0)
+    legacy.random_sample(12)
+    expected = [legacy.random_sample(3) * [10, 10, 2 * np.pi] - [5, 5, 0] for _ in range(6)]
+    np.testing.assert_allclose(initial_states("6u", parameters("authors")), expected, atol=0)

@@ -7,7 +7,15 @@ import pytest
 
 from hompc import scenarios
 from hompc.errors import TaskError
-from hompc.scenarios.formation_centroid import ORDERS, PAPER, Parameters, formation_distances, initial_positions, run
+from hompc.scenarios.formation_centroid import (
+    ORDERS,
+    PAPER,
+    Parameters,
+    formation_distances,
+    initial_positions,
+    parameters,
+    run,
+)
 
 SAFETY = Parameters().safety_distance_m
 
@@ -115,3 +123,13 @@ def test_unknown_order_is_an_error_naming_the_choices():
     """An unknown order raises TaskError listing formation-first and centroid-first."""
     with pytest.raises(TaskError, match="formation-first, centroid-first"):
         scenarios.get("formation-centroid").resolve(order="sideways")
+
+
+def test_authors_formulation_writes_their_rows_and_keeps_the_paper_peak():
+    """formulation="authors": collision rows at step 1, squared formation rows at the end; peak 0.7 m/s (+- 0.05)."""
+    res = run(formulation="authors")
+    p = parameters("authors")
+    assert p.collision_steps == (1,) and p.formation_steps == (-1,) and p.formation_form == "squared"
+    np.testing.assert_allclose(res.sim.positions[0], initial_positions(p))
+    peak = res.kpis["max_centroid_velocity_error_after_settling_mps"]
+    assert peak == pytest.approx(PAPER["formation-first"]["max_centroid_velocity_error_mps"], abs=0.05), peak

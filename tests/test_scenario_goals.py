@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from hompc.__main__ import main
+from hompc.errors import TaskError
 from hompc.scenarios import get
 from hompc.scenarios.conflicting_goals import run as run_va1
 from hompc.scenarios.conflicting_goals import weighted_equilibrium
@@ -94,10 +95,52 @@ def test_hierarchy_cannot_move_y_once_at_rest(figure_two):
     assert np.ptp(s[50:, 1]) < 1e-6, "y moved after 5 s"
 
 
-@pytest.mark.xfail(strict=True, reason="paper's Fig. 2 reaches y = 10; not reproduced (chapter 4)")
+@pytest.mark.xfail(
+    strict=True,
+    reason=(
+        "paper formulation (task rows on the planned state, as eqs. 21 and 24 read): the robot reaches x = 5 "
+        "exactly and at rest, where the x rows fix dv = 0 and leave y no first-order lever, so it stops at "
+        "y = 0.47; Fig. 2's y = 10 needs the authors' rows on F(s_k, u_{k-1}) (chapter 4)"
+    ),
+)
 def test_paper_hierarchy_reaches_y_10(figure_two):
     """Fig. 2 as published: the prioritized robot ends at (5, 10, pi/4)."""
     assert figure_two["hierarchical"].kpis["final_state"][1] == pytest.approx(10.0, abs=0.05)
+
+
+def test_authors_formulation_reaches_the_fig_2_configuration():
+    """Fig. 2, authors' formulation (lookahead rows, mid-point model): the robot ends at (5, 10, pi/4) +- 1e-3."""
+    final = run_va2("hierarchical", formulation="authors").kpis["final_state"]
+    np.testing.assert_allclose(final, [5.0, 10.0, np.pi / 4], atol=1e-3, err_msg="authors' formulation, V-A2")
+
+
+def test_lookahead_rows_alone_reach_y_10_with_either_model():
+    """The lookahead rows decide Fig. 2: with the Euler model too the robot reaches y = 10 (+- 1e-3)."""
+    final = run_va2("hierarchical", formulation="authors", discretisation="euler").kpis["final_state"]
+    assert final[1] == pytest.approx(10.0, abs=1e-3), f"Euler + lookahead ends at {final}"
+
+
+def test_lookahead_success_is_fragile_to_a_tied_first_rate_step():
+    """Euler + lookahead rows + first rate step tied to the last input stops short of y = 10 (at y = 0.31)."""
+    final = run_va2("hierarchical", formulation="authors", discretisation="euler", tie_first_rate=True).kpis
+    assert final["final_state"][1] < 1.0, final
+
+
+def test_authors_formulation_gives_their_table_one_row():
+    """V-A1, authors' formulation: time-to-goal 4.144 s (their run crosses at 4.144 s) and an error below 1e-5 m."""
+    kpis = run_va1("hierarchical", formulation="authors").kpis
+    assert kpis["time_to_goal_s"] == pytest.approx(4.144, abs=2e-3)
+    assert kpis["position_error_m"] < 1e-5
+
+
+@pytest.mark.parametrize("scenario", ["conflicting-goals", "multiple-tasks", "coverage-charging", "formation-centroid"])
+def test_unknown_formulations_are_clear_errors(scenario):
+    """A bad formulation is refused with the scenario's name and both choices, through the registry and directly."""
+    with pytest.raises(TaskError, match="formulation 'code' is not one of paper, authors"):
+        get(scenario).run(formulation="code")
+    runner = get(scenario).runner
+    with pytest.raises(TaskError, match="paper, authors"):
+        runner(**{**get(scenario).resolve(), "formulation": "code"})
 
 
 def test_weighted_kappa_5_completes_no_position_task(figure_two):
@@ -127,10 +170,23 @@ def test_run_command_writes_result_json(tmp_path):
     """`python -m hompc run conflicting-goals` writes result.json with kpis and timing, and the trajectory."""
     assert main(["run", "conflicting-goals", "--method", "weighted", "--kappa", "10", "--out", str(tmp_path)]) == 0
     data = json.loads((tmp_path / "result.json").read_text())
-    assert data["scenario"] == "conflicting-goals" and data["options"] == {"method": "weighted", "kappa": 10.0}
+    assert data["scenario"] == "conflicting-goals" and data["options"] == {
+        "method": "weighted",
+        "kappa": 10.0,
+        "formulation": "paper",
+    }
     assert {"time_to_goal_s", "position_error_m", "final_state"} <= set(data["kpis"])
     assert {"setup_s", "solve_s", "steps"} <= set(data["timing"]) and data["timing"]["steps"] == 200
     assert (tmp_path / "trajectory.npz").exists()
+
+
+def test_run_command_takes_the_formulation(tmp_path, capsys):
+    """`python -m hompc run multiple-tasks --formulation authors` records the formulation and reaches y = 10."""
+    assert main(["run", "multiple-tasks", "--formulation", "authors", "--out", str(tmp_path)]) == 0
+    data = json.loads((tmp_path / "result.json").read_text())
+    assert data["options"]["formulation"] == "authors" and data["kpis"]["final_state"][1] == pytest.approx(10, abs=1e-3)
+    assert main(["run", "multiple-tasks", "--formulation", "code", "--out", str(tmp_path)]) == 2
+    assert "paper, authors" in capsys.readouterr().err
 
 
 def test_unknown_options_and_scenarios_are_clear_errors(capsys):

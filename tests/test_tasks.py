@@ -195,6 +195,69 @@ def test_goal_and_state_goal_rows_are_exact(fleet, point):
     np.testing.assert_allclose(theta.A @ x - theta.b, expected, atol=1e-12)
 
 
+def _lookahead(plan, fleet, robots, steps, comps):
+    """F_c(s_j, u_{j-1}) of the plan for robots x steps x components (the authors' task expression)."""
+    out = []
+    for i in robots:
+        for j in steps:
+            nxt = fleet[i].discrete(plan.states[i][j], plan.inputs[i][j - 1], DT)
+            out.extend(nxt[c] for c in (comps(i) if callable(comps) else comps))
+    return np.array(out)
+
+
+def test_lookahead_rows_linearise_the_one_step_prediction(fleet, point):
+    """rows="lookahead": Goal, StateGoal and Coverage rows are the expansion of F_c(s_j, u_{j-1}) - target."""
+    goals = np.array([[1.0, 2.0], [3.0, -1.0], [-2.0, 0.5]])
+    goal = Goal(goals, robots=[0, 1, 2], rows="lookahead").rows(point)
+    assert_first_order(
+        point,
+        goal.A,
+        -goal.b,
+        lambda plan: (
+            _lookahead(plan, fleet, [0, 1, 2], range(1, NC + 1), (0, 1)) - np.repeat(goals, NC, axis=0).ravel()
+        ),
+    )
+    theta = StateGoal("theta", np.pi / 4, robots="unicycle", steps=[1, -1], rows="lookahead").rows(point)
+    assert_first_order(
+        point, theta.A, -theta.b, lambda plan: _lookahead(plan, fleet, [0, 2, 4], [1, NC], (2,)) - np.pi / 4
+    )
+    x = StateGoal("x", 5.0, rows="lookahead").rows(point)  # every robot, both types
+    assert_first_order(point, x.A, -x.b, lambda plan: _lookahead(plan, fleet, range(5), range(1, NC + 1), (0,)) - 5.0)
+    coverage = Coverage((-5.0, 5.0, -5.0, 5.0), rows="lookahead")
+    rows = coverage.rows(point)
+    targets = np.repeat(coverage.centroids, NC, axis=0).ravel()
+    assert_first_order(
+        point, rows.A, -rows.b, lambda plan: _lookahead(plan, fleet, range(5), range(1, NC + 1), (0, 1)) - targets
+    )
+
+
+def test_lookahead_is_the_model_step_from_each_horizon_state_computed_on_demand(fleet, point):
+    """point.lookahead(g) holds F, dF/ds, dF/du at (s_bar_j, u_bar_{j-1}); only a lookahead task computes it."""
+    lay = point.layout
+    fresh = LinearisationPoint.along(lay, [point.states(i) for i in range(5)], [point.inputs(i) for i in range(5)], DT)
+    StateGoal("x", 5.0).rows(fresh)
+    assert fresh._lookahead == {}, "a state-row task computed the lookahead"
+    for g, group in enumerate(lay.groups):
+        look = point.lookahead(g)
+        for a, i in enumerate(group.robots.tolist()):
+            model = fleet[i]
+            for j in range(1, NC + 1):
+                s, u = point.states(i)[j], point.inputs(i)[j - 1]
+                A, B = model.jacobians(s, u, DT)
+                np.testing.assert_allclose(look.next_states[a, j - 1], model.discrete(s, u, DT), atol=1e-12)
+                np.testing.assert_allclose(look.A[a, j - 1], A, atol=1e-12)
+                np.testing.assert_allclose(look.B[a, j - 1], B, atol=1e-12)
+        assert point.lookahead(g) is look, "computed twice"
+
+
+@pytest.mark.parametrize("make", [lambda: Goal((1.0, 2.0), rows="next"), lambda: StateGoal("x", 1.0, rows=None),
+                                  lambda: Coverage((-1.0, 1.0, -1.0, 1.0), rows="authors")])  # fmt: skip
+def test_unknown_row_forms_are_clear_errors(make):
+    """A bad rows= value names the task and both choices."""
+    with pytest.raises(TaskError, match="unknown rows .*'state'.*'lookahead'"):
+        make()
+
+
 def test_input_minimisation_rows_are_the_planned_inputs(fleet, point):
     """Eq. (26): A x - b equals the planned inputs u_bar + u~, all robots and steps."""
     task = InputMinimisation().rows(point)

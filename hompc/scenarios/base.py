@@ -21,7 +21,18 @@ import numpy as np
 from hompc.errors import TaskError
 from hompc.sim import SimulationResult
 
-__all__ = ["Option", "METHOD", "Scenario", "ScenarioResult", "time_to_reach", "jsonable"]
+__all__ = [
+    "Option",
+    "METHOD",
+    "FORMULATIONS",
+    "FORMULATION",
+    "check_formulation",
+    "model_levels",
+    "Scenario",
+    "ScenarioResult",
+    "time_to_reach",
+    "jsonable",
+]
 
 
 @dataclass(frozen=True)
@@ -55,6 +66,50 @@ class Option:
 
 #: The option every scenario has, strict priorities (``hierarchical``) or the ``weighted`` baseline.
 METHOD = Option("method", "hierarchical", ("hierarchical", "weighted"), help="strict priorities or one weighted QP")
+
+#: The values of the ``formulation`` option of every Section V scenario.
+#:
+#: * ``paper`` (default): the equations as the paper prints them (task rows on the
+#:   planned states, eqs. 21 and 24; Euler model, eq. 16) and the project's
+#:   choices where the paper is silent.
+#: * ``authors``: what the authors' public code does differently and what changes a
+#:   run: task rows on the one-step prediction ``F(s_j, u_{j-1})`` (``rows="lookahead"``,
+#:   :mod:`hompc.tasks.goal`), the mid-point unicycle model, the first rate step free,
+#:   and the scenario's own details (each scenario module lists them).
+FORMULATIONS = ("paper", "authors")
+FORMULATION = Option(
+    "formulation",
+    "paper",
+    FORMULATIONS,
+    help="paper: the equations as printed; authors: as the authors' code (lookahead rows, mid-point model, ...)",
+)
+
+
+def model_levels(tie_first_rate: bool, limit_weight: float = math.inf) -> list:
+    """The three model levels (dynamics, input limits, rate limits) for ``HOMPC(..., model_tasks=False)``.
+
+    Same tasks and order as the MPC's own model levels; in weighted mode the
+    dynamics stay hard and the two limit levels weigh ``limit_weight`` (the
+    authors' scripts give them 100, i.e. soft; ``inf`` = hard, as the MPC does).
+    """
+    from hompc.mpc import TaskLevel
+    from hompc.tasks import Dynamics, InputLimits, InputRateLimits
+
+    return [
+        TaskLevel((Dynamics(),), weight=math.inf),
+        TaskLevel((InputLimits(),), weight=limit_weight),
+        TaskLevel((InputRateLimits(tie_first=tie_first_rate),), weight=limit_weight),
+    ]
+
+
+def check_formulation(value, scenario: str) -> str:
+    """``value`` if it is one of :data:`FORMULATIONS`; a ``TaskError`` naming the scenario and the choices otherwise."""
+    if not isinstance(value, str) or value not in FORMULATIONS:
+        raise TaskError(
+            f"scenario {scenario!r}: formulation {value!r} is not one of {', '.join(FORMULATIONS)} "
+            "(paper: the equations as printed; authors: as the authors' code writes them)"
+        )
+    return value
 
 
 @dataclass(frozen=True)

@@ -8,10 +8,28 @@ KPIs: ``time_to_goal_s``, the first time the distance to ``T_a`` drops below
 1 m (linear interpolation between samples), and ``position_error_m``, the
 distance to ``T_a`` at the end (20 s). The weighted equilibrium has a closed
 form (:func:`weighted_equilibrium`): ``p = (a + kappa^-2 (b + c)) / (1 + 2 kappa^-2)``.
+
+Option ``formulation`` (:data:`~hompc.scenarios.base.FORMULATIONS`):
+
+* ``paper`` (default): goals written on the planned positions (eq. 21),
+  forward-Euler model (eq. 16), first rate step free, ``T_b`` and ``T_c`` on one
+  shared level (the paper's hierarchy).
+* ``authors`` (:data:`AUTHORS`): as the authors' code, goals written on the
+  one-step prediction ``F(s_k, u_{k-1})`` (``rows="lookahead"``), mid-point
+  unicycle model, first rate step free, ``T_b`` and ``T_c`` on two levels (this
+  last one changes nothing: ``T_a`` leaves no freedom below it). In weighted
+  mode the input-limit and rate-limit levels get the weights of the authors'
+  ``main()``: hard for ``kappa = 10``, weight 100 (soft) otherwise
+  (``limit_weight``; the paper's formulation keeps them hard).
+
+The authors' script prints a time-to-goal one step early: the state after
+step ``k`` is the state at ``(k + 1) dt``, their formula interpolates from
+``(k - 1) dt``. :func:`run` measures on the sample times.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,11 +37,20 @@ import numpy as np
 from hompc.models import Unicycle
 from hompc.mpc import HOMPC, TaskLevel
 from hompc.scenarios import register
-from hompc.scenarios.base import METHOD, Option, Scenario, ScenarioResult, time_to_reach
+from hompc.scenarios.base import (
+    FORMULATION,
+    METHOD,
+    Option,
+    Scenario,
+    ScenarioResult,
+    check_formulation,
+    model_levels,
+    time_to_reach,
+)
 from hompc.sim import simulate
 from hompc.tasks import Goal
 
-__all__ = ["Parameters", "PAPER", "run", "weighted_equilibrium", "SCENARIO"]
+__all__ = ["Parameters", "PAPER", "AUTHORS", "parameters", "build", "run", "weighted_equilibrium", "SCENARIO"]
 
 
 @dataclass(frozen=True)
@@ -40,6 +67,25 @@ class Parameters:
     reach_radius_m: float = 1.0
     discretisation: str = "euler"
     tie_first_rate: bool = False
+    task_rows: str = "state"
+    shared_level: bool = True
+    limit_weight: float = math.inf
+
+
+#: What ``formulation="authors"`` sets (``limit_weight`` depends on kappa: see :func:`parameters`).
+AUTHORS: dict = {"task_rows": "lookahead", "discretisation": "midpoint", "tie_first_rate": False, "shared_level": False}
+
+
+def parameters(formulation: str = "paper", kappa: float = 10.0, **overrides) -> Parameters:
+    """The :class:`Parameters` of a formulation, with ``overrides`` on top.
+
+    ``authors`` also sets ``limit_weight`` as the authors' ``main()``: infinite
+    (hard) for ``kappa = 10``, 100 for the other kappas.
+    """
+    base = {}
+    if check_formulation(formulation, "conflicting-goals") == "authors":
+        base = {**AUTHORS, "limit_weight": math.inf if kappa == 10.0 else 100.0}
+    return Parameters(**{**base, **overrides})
 
 
 #: Table I of the paper, (time-to-goal [s], position error [m]) per method / kappa.
@@ -59,12 +105,16 @@ def weighted_equilibrium(kappa: float, p: Parameters = Parameters()) -> np.ndarr
 
 
 def build(method: str, kappa: float, p: Parameters) -> HOMPC:
-    """The controller of V-A1."""
-    ta = Goal(p.goal_a, name="T_a")
-    tb = Goal(p.goal_b, name="T_b")
-    tc = Goal(p.goal_c, name="T_c")
+    """The controller of V-A1.
+
+    The model levels are written here (``model_tasks=False``) so that weighted
+    mode can give the limit levels ``p.limit_weight``; the dynamics stay hard.
+    """
+    ta = Goal(p.goal_a, name="T_a", rows=p.task_rows)
+    tb = Goal(p.goal_b, name="T_b", rows=p.task_rows)
+    tc = Goal(p.goal_c, name="T_c", rows=p.task_rows)
     if method == "hierarchical":
-        levels = [TaskLevel((ta,)), TaskLevel((tb, tc))]
+        levels = [TaskLevel((ta,)), TaskLevel((tb, tc))] if p.shared_level else [ta, tb, tc]
     else:
         levels = [
             TaskLevel((ta,), weight=1.0),
@@ -73,19 +123,31 @@ def build(method: str, kappa: float, p: Parameters) -> HOMPC:
         ]
     return HOMPC(
         [Unicycle(discretisation=p.discretisation)],
-        levels,
+        model_levels(p.tie_first_rate, p.limit_weight) + levels,
         horizon=p.horizon,
         dt=p.dt_s,
         mode=method,
+        model_tasks=False,
         tie_first_rate=p.tie_first_rate,
     )
 
 
-def run(method: str = "hierarchical", kappa: float = 10.0, progress: bool = False, **overrides) -> ScenarioResult:
-    """Run V-A1; ``overrides`` replace fields of :class:`Parameters` (e.g. ``tie_first_rate=True``)."""
-    p = Parameters(**overrides)
+def run(
+    method: str = "hierarchical",
+    kappa: float = 10.0,
+    progress: bool = False,
+    formulation: str = "paper",
+    events=(),
+    **overrides,
+) -> ScenarioResult:
+    """Run V-A1 in a ``formulation`` (see the module docstring).
+
+    ``events`` are extra :class:`~hompc.sim.Event` objects for the closed loop;
+    ``overrides`` replace fields of :class:`Parameters` (e.g. ``tie_first_rate=True``).
+    """
+    p = parameters(formulation, kappa, **overrides)
     mpc = build(method, kappa, p)
-    sim = simulate(mpc, [np.array(p.start)], p.duration_s, progress=progress)
+    sim = simulate(mpc, [np.array(p.start)], p.duration_s, events=list(events), progress=progress)
     a = np.array(p.goal_a)
     dist = np.linalg.norm(sim.positions[:, 0] - a, axis=1)
     kpis = {
@@ -93,7 +155,7 @@ def run(method: str = "hierarchical", kappa: float = 10.0, progress: bool = Fals
         "position_error_m": float(dist[-1]),
         "final_state": sim.states[0][-1].tolist(),
     }
-    options = {"method": method, "kappa": kappa if method == "weighted" else None}
+    options = {"method": method, "kappa": kappa if method == "weighted" else None, "formulation": formulation}
     extras = {"goals": {"T_a": p.goal_a, "T_b": p.goal_b, "T_c": p.goal_c}}
     if method == "weighted":
         eq = weighted_equilibrium(kappa, p)
@@ -110,7 +172,8 @@ SCENARIO = register(
         options=(
             METHOD,
             Option("kappa", 10.0, kind=float, help="weighted mode: w_a = 1, w_b = w_c = 1/kappa"),
+            FORMULATION,
         ),
-        runner=lambda method, kappa: run(method, kappa),
+        runner=lambda method, kappa, formulation: run(method, kappa, formulation=formulation),
     )
 )

@@ -40,6 +40,24 @@ do not charge, at 25 s), ``coverage_cost_docked_reference`` (eq. 22 after Lloyd'
 iteration converges from the final positions with the charging robots held at
 their stations: what the others can best do), ``battery_final``, ``max_input_limit_violation`` and
 ``max_rate_limit_violation`` (applied inputs from rest, and within every plan).
+
+Option ``formulation`` (:data:`~hompc.scenarios.base.FORMULATIONS`):
+
+* ``paper`` (default): coverage and charging written on the planned positions
+  (eqs. 21, 24), forward-Euler model (eq. 16), first rate step tied to the last
+  applied input, a charging task for every robot, the battery switch, initial
+  states from ``numpy.random.default_rng(seed)``.
+* ``authors`` (:data:`AUTHORS`): as the authors' code, coverage and charging
+  written on the one-step prediction ``F(s_k, u_{k-1})`` (``rows="lookahead"``),
+  mid-point unicycle model, first rate step free, charging tasks only for the
+  robots that need charging (0 and 1, one shared level at the bottom), the fixed
+  switch at 15 s (``switch`` defaults to ``fixed``), and the initial states their
+  script draws (:func:`initial_states` with ``initial_draw="authors"``).
+  Left out because it changes nothing: their input minimisation writes its rows
+  twice.
+
+Any field of :class:`Parameters` passed to :func:`run` overrides what the
+formulation sets; an explicit ``switch`` overrides its default.
 """
 
 from __future__ import annotations
@@ -49,10 +67,19 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from hompc.errors import TaskError
 from hompc.models import Omnidirectional, RobotModel, Unicycle
 from hompc.mpc import HOMPC, TaskLevel, move_above
 from hompc.scenarios import register
-from hompc.scenarios.base import METHOD, Option, Scenario, ScenarioResult, time_to_reach
+from hompc.scenarios.base import (
+    FORMULATION,
+    METHOD,
+    Option,
+    Scenario,
+    ScenarioResult,
+    check_formulation,
+    time_to_reach,
+)
 from hompc.sim import Battery, Event, EventRecord, PriorityChange, SimulationResult, simulate
 from hompc.tasks import Coverage, Goal, InputMinimisation
 from hompc.voronoi import coverage_cost, voronoi_centroids
@@ -61,6 +88,11 @@ __all__ = [
     "Parameters",
     "FLEETS",
     "PAPER",
+    "AUTHORS",
+    "SWITCHES",
+    "CHARGING_TASKS",
+    "INITIAL_DRAWS",
+    "parameters",
     "stations",
     "initial_states",
     "rank_weights",
@@ -113,6 +145,14 @@ class Parameters:
             one step to the next, and a unicycle whose centroid is beside it then
             chatters in place instead of turning (see notebook 05).
         snapshot_times_s: times of the Fig. 3 / Fig. 4 panels.
+        task_rows: ``"state"`` (the paper) or ``"lookahead"`` (the authors' code),
+            for coverage and charging; see :mod:`hompc.tasks.goal`.
+        charging_tasks: ``"all"`` (every robot carries a charging task, below
+            input minimisation) or ``"needed"`` (only ``charging_robots``, on one
+            shared level, as the authors' code; the fixed switch moves that level).
+        initial_draw: ``"generator"`` (``numpy.random.default_rng(seed)``, robot by
+            robot) or ``"authors"`` (the draws of the authors' script; see
+            :func:`initial_states`).
     """
 
     seed: int = 0
@@ -134,6 +174,39 @@ class Parameters:
     discretisation: str = "euler"
     tie_first_rate: bool = True
     snapshot_times_s: tuple[float, ...] = field(default=(10.0, 25.0))
+    task_rows: str = "state"
+    charging_tasks: str = "all"
+    initial_draw: str = "generator"
+
+
+#: The values of the ``switch`` option.
+SWITCHES = ("battery", "fixed")
+#: The values of :attr:`Parameters.charging_tasks`.
+CHARGING_TASKS = ("all", "needed")
+#: The values of :attr:`Parameters.initial_draw`.
+INITIAL_DRAWS = ("generator", "authors")
+
+#: What ``formulation="authors"`` sets (and ``switch`` then defaults to ``fixed``).
+AUTHORS: dict = {
+    "task_rows": "lookahead",
+    "discretisation": "midpoint",
+    "tie_first_rate": False,
+    "charging_tasks": "needed",
+    "initial_draw": "authors",
+}
+
+
+def parameters(formulation: str = "paper", **overrides) -> Parameters:
+    """The :class:`Parameters` of a formulation, with ``overrides`` on top (values checked)."""
+    base = AUTHORS if check_formulation(formulation, "coverage-charging") == "authors" else {}
+    p = Parameters(**{**base, **overrides})
+    for value, choices, what in (
+        (p.charging_tasks, CHARGING_TASKS, "charging_tasks"),
+        (p.initial_draw, INITIAL_DRAWS, "initial_draw"),
+    ):
+        if value not in choices:
+            raise TaskError(f"scenario 'coverage-charging': {what} {value!r} is not one of {', '.join(choices)}")
+    return p
 
 
 def stations(n_robots: int, offset: float = 19.0) -> np.ndarray:
@@ -151,9 +224,26 @@ def make_fleet(fleet: str, p: Parameters) -> list[RobotModel]:
 def initial_states(fleet: str, p: Parameters) -> list[np.ndarray]:
     """Seeded initial states, robot by robot: unicycles in ``[-5, 5]^2 x [0, 2 pi)``, omni in ``[-1, 1]^2``.
 
-    The draws go in fleet order, so the four unicycles of ``4u2o`` start where
-    the first four of ``6u`` do.
+    ``p.initial_draw == "generator"``: ``numpy.random.default_rng(seed)``, the
+    draws in fleet order, so the four unicycles of ``4u2o`` start where the
+    first four of ``6u`` do.
+
+    ``p.initial_draw == "authors"``: the draws of the authors' script, from
+    numpy's legacy generator seeded with ``seed`` (``numpy.random.RandomState``):
+    first two uniform draws per robot (their placeholder coverage targets,
+    discarded), then for each unicycle three draws ``(x, y, theta)`` scaled to
+    ``[-5, 5]^2 x [0, 2 pi)``, then for each omnidirectional robot two draws
+    scaled to ``[-1, 1]^2``.
     """
+    if p.initial_draw == "authors":
+        legacy = np.random.RandomState(p.seed)
+        legacy.random_sample(2 * len(FLEETS[fleet]))
+        kinds = FLEETS[fleet]
+        uni = [legacy.random_sample(3) * np.array([10.0, 10.0, 2.0 * math.pi]) - np.array([5.0, 5.0, 0.0])
+               for k in kinds if k == "unicycle"]  # fmt: skip
+        omni = [legacy.random_sample(2) * 2.0 - 1.0 for k in kinds if k == "omnidirectional"]
+        drawn = {"unicycle": iter(uni), "omnidirectional": iter(omni)}
+        return [next(drawn[k]) for k in kinds]
     rng = np.random.default_rng(p.seed)
     out = []
     for kind in FLEETS[fleet]:
@@ -213,20 +303,24 @@ class Controller:
 
 def build(method: str, kappa: float, fleet: str, switch: str, p: Parameters) -> Controller:
     """The controller and events of V-B1."""
+    if switch not in SWITCHES:
+        raise TaskError(f"scenario 'coverage-charging': switch {switch!r} is not one of {', '.join(SWITCHES)}")
     models = make_fleet(fleet, p)
     n = len(models)
     st = stations(n, p.station_offset_m)
-    coverage = Coverage(p.area)
-    charging = [Goal(st[j], robots=[j], name=f"charge {j}") for j in range(n)]
+    coverage = Coverage(p.area, rows=p.task_rows)
+    owners = range(n) if p.charging_tasks == "all" else [j for j in p.charging_robots if j < n]
+    charging = [Goal(st[j], robots=[j], name=f"charge {j}", rows=p.task_rows) for j in owners]
+    by_robot = dict(zip(owners, charging))
     levels = [TaskLevel((coverage,)), TaskLevel((InputMinimisation(),)), TaskLevel(tuple(charging))]
     mpc = HOMPC(models, levels, horizon=p.horizon, dt=p.dt_s, mode=method, tie_first_rate=p.tie_first_rate)
     if method == "weighted":
         mpc.levels = rank_weights(mpc.levels, kappa, {id(t) for t in charging})
     # the battery is always simulated; with the fixed switch it only records the charge (threshold 0 never fires)
     battery = Battery(
-        dict(enumerate(charging)),
+        by_robot,
         above=coverage,
-        initial=list(p.initial_charge),
+        initial=[p.initial_charge[j] for j in owners],
         threshold=p.threshold if switch == "battery" else 0.0,
         idle_drain=p.idle_drain_per_s,
         motion_drain=p.motion_drain_per_m,
@@ -236,8 +330,11 @@ def build(method: str, kappa: float, fleet: str, switch: str, p: Parameters) -> 
     events: list[Event] = [battery]
     if switch == "fixed":
         switched = mpc.levels
-        for j in p.charging_robots:
-            switched = move_above(switched, charging[j], coverage)
+        if p.charging_tasks == "all":
+            for j in p.charging_robots:
+                switched = move_above(switched, by_robot[j], coverage)
+        else:  # the one charging level moves above coverage, as in the authors' code
+            switched = [switched[2], switched[0], switched[1]]
         label = f"fixed switch: {', '.join(f'charge {j}' for j in p.charging_robots)} above coverage"
         events.append(PriorityChange(p.fixed_switch_s, switched, label=label))
     if method == "weighted":
@@ -325,18 +422,38 @@ def run(
     method: str = "hierarchical",
     kappa: float = 10.0,
     fleet: str = "6u",
-    switch: str = "battery",
+    switch: str | None = None,
     progress: bool = False,
+    formulation: str = "paper",
+    initial: list | None = None,
+    events=(),
     **overrides,
 ) -> ScenarioResult:
-    """Run V-B1; ``overrides`` replace fields of :class:`Parameters` (e.g. ``seed=3``, ``threshold=0.25``)."""
-    p = Parameters(**overrides)
+    """Run V-B1 in a ``formulation`` (see the module docstring).
+
+    Args:
+        switch: ``"battery"`` or ``"fixed"``; default ``battery`` for the paper's
+            formulation, ``fixed`` for the authors'.
+        initial: per robot, the initial state; default :func:`initial_states`.
+        events: extra :class:`~hompc.sim.Event` objects, run after the scenario's own.
+        overrides: fields of :class:`Parameters` (e.g. ``seed=3``, ``threshold=0.25``).
+    """
+    p = parameters(formulation, **overrides)
+    if switch is None:
+        switch = "fixed" if formulation == "authors" else "battery"
     ctl = build(method, kappa, fleet, switch, p)
-    sim = simulate(ctl.mpc, initial_states(fleet, p), p.duration_s, events=ctl.events, progress=progress)
+    start = initial_states(fleet, p) if initial is None else [np.asarray(x, dtype=float) for x in initial]
+    sim = simulate(ctl.mpc, start, p.duration_s, events=[*ctl.events, *events], progress=progress)
     cost = coverage_cost_series(sim, p.area)
     sim.signals["coverage_cost"] = cost
     kpis = _kpis(sim, ctl, switch, p, cost)
-    options = {"method": method, "kappa": kappa if method == "weighted" else None, "fleet": fleet, "switch": switch}
+    options = {
+        "method": method,
+        "kappa": kappa if method == "weighted" else None,
+        "fleet": fleet,
+        "switch": switch,
+        "formulation": formulation,
+    }
     extras = {
         "area": p.area,
         "stations": ctl.stations,
@@ -357,8 +474,16 @@ SCENARIO = register(
             METHOD,
             Option("kappa", 10.0, kind=float, help="weighted mode: level weights kappa^-rank"),
             Option("fleet", "6u", tuple(FLEETS), help="6u: six unicycles (Fig. 3); 4u2o: four unicycles + two omni"),
-            Option("switch", "battery", ("battery", "fixed"), help="battery threshold (paper) or fixed 15 s (code)"),
+            Option(
+                "switch",
+                None,
+                SWITCHES,
+                help="battery threshold (paper) or fixed 15 s (code); default battery (formulation authors: fixed)",
+            ),
+            FORMULATION,
         ),
-        runner=lambda method, kappa, fleet, switch: run(method, kappa, fleet, switch),
+        runner=lambda method, kappa, fleet, switch, formulation: run(
+            method, kappa, fleet, switch, formulation=formulation
+        ),
     )
 )

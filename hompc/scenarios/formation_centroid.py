@@ -36,6 +36,22 @@ KPIs (:func:`kpis`), measured on the closed-loop plant samples (every 0.1 s):
   (2 s, once the formation has formed and before the obstacle), which is where
   the paper's discussion looks: the centroid error during the evasive
   manoeuvre and how far the formation breaks.
+
+Option ``formulation`` (:data:`~hompc.scenarios.base.FORMULATIONS`):
+
+* ``paper`` (default): collision and formation rows on every horizon step,
+  formation in the norm form of eq. (25), first rate step free, initial
+  positions from ``numpy.random.default_rng(1)``.
+* ``authors`` (:data:`AUTHORS`): as the authors' code, collision rows at state
+  step 1 only, formation rows in the squared-distance form at the last step
+  only, and the initial positions their script draws (legacy generator seeded
+  0, see :func:`initial_positions`). The obstacle, centroid-velocity and
+  input-minimisation rows are the same in both (to 1e-7); the robots are
+  omnidirectional, so the lookahead rows and the mid-point model of the other
+  scenarios change nothing here.
+
+Any field of :class:`Parameters` passed to :func:`run` overrides what the
+formulation sets.
 """
 
 from __future__ import annotations
@@ -49,7 +65,7 @@ from hompc.errors import TaskError
 from hompc.models import Omnidirectional
 from hompc.mpc import HOMPC, TaskLevel
 from hompc.scenarios import register
-from hompc.scenarios.base import METHOD, Option, Scenario, ScenarioResult
+from hompc.scenarios.base import FORMULATION, METHOD, Option, Scenario, ScenarioResult, check_formulation
 from hompc.sim import SimulationResult, simulate
 from hompc.tasks import CentroidVelocity, CollisionAvoidance, Formation, InputMinimisation, ObstacleAvoidance
 
@@ -57,6 +73,8 @@ __all__ = [
     "Parameters",
     "PAPER",
     "ORDERS",
+    "AUTHORS",
+    "parameters",
     "initial_positions",
     "formation_distances",
     "build",
@@ -78,6 +96,12 @@ class Parameters:
     ``seed`` 1 is the first seed whose draw keeps every pair at least 0.5 m
     apart at the start and whose formation-first run settles in the square
     (not in a twisted local minimum); notebook 06 shows the other seeds.
+
+    Attributes:
+        collision_steps, formation_steps: the state steps of the collision and
+            formation rows, ``None`` for every step (negative counts from the end).
+        initial_draw: ``"generator"`` (``default_rng(seed)``) or ``"authors"``
+            (the authors' draw, see :func:`initial_positions`).
     """
 
     n_robots: int = 5
@@ -97,6 +121,30 @@ class Parameters:
     formed_tolerance_m: float = 0.01
     tie_first_rate: bool = False
     sigma: float = 1e-6
+    collision_steps: tuple[int, ...] | None = None
+    formation_steps: tuple[int, ...] | None = None
+    initial_draw: str = "generator"
+
+
+#: What ``formulation="authors"`` sets.
+AUTHORS: dict = {
+    "collision_steps": (1,),
+    "formation_form": "squared",
+    "formation_steps": (-1,),
+    "initial_draw": "authors",
+    "seed": 0,
+}
+
+
+def parameters(formulation: str = "paper", **overrides) -> Parameters:
+    """The :class:`Parameters` of a formulation, with ``overrides`` on top."""
+    base = AUTHORS if check_formulation(formulation, "formation-centroid") == "authors" else {}
+    p = Parameters(**{**base, **overrides})
+    if p.initial_draw not in ("generator", "authors"):
+        raise TaskError(
+            f"scenario 'formation-centroid': initial_draw {p.initial_draw!r} is not one of generator, authors"
+        )
+    return p
 
 
 #: The paper's numbers (Section V-B2 c), the largest 2-norm of the centroid velocity error [m/s] per order.
@@ -107,8 +155,18 @@ PAPER = {
 
 
 def initial_positions(p: Parameters = Parameters()) -> np.ndarray:
-    """(n_r, 2) start positions: x then y drawn uniformly in ``start_box`` with ``default_rng(seed)``."""
+    """(n_r, 2) start positions, uniform in ``start_box``.
+
+    ``initial_draw == "generator"``: all x then all y from ``default_rng(seed)``.
+    ``initial_draw == "authors"``: as the authors' script, from numpy's legacy
+    generator (``numpy.random.RandomState(seed)``), robot by robot, two draws
+    ``(x, y)`` each.
+    """
     x0, x1, y0, y1 = p.start_box
+    if p.initial_draw == "authors":
+        legacy = np.random.RandomState(p.seed)
+        low, width = np.array([x0, y0]), np.array([x1 - x0, y1 - y0])
+        return np.array([low + width * legacy.random_sample(2) for _ in range(p.n_robots)])
     rng = np.random.default_rng(p.seed)
     return np.column_stack([rng.uniform(x0, x1, p.n_robots), rng.uniform(y0, y1, p.n_robots)])
 
@@ -131,8 +189,8 @@ def build(method: str, order: str, kappa: float, p: Parameters) -> tuple[HOMPC, 
         raise TaskError(f"scenario 'formation-centroid': order {order!r} is not one of {', '.join(ORDERS)}")
     tasks = {
         "obstacle": ObstacleAvoidance([p.obstacle_centre], p.obstacle_radius_m, linearisation=p.linearisation),
-        "collision": CollisionAvoidance(p.safety_distance_m, linearisation=p.linearisation),
-        "formation": Formation(formation_distances(p.square_side_m), form=p.formation_form),
+        "collision": CollisionAvoidance(p.safety_distance_m, linearisation=p.linearisation, steps=p.collision_steps),
+        "formation": Formation(formation_distances(p.square_side_m), form=p.formation_form, steps=p.formation_steps),
         "centroid": CentroidVelocity(p.centroid_velocity_mps),
         "inputs": InputMinimisation(),
     }
@@ -194,14 +252,28 @@ def run(
     order: str = "formation-first",
     kappa: float = 10.0,
     progress: bool = False,
+    formulation: str = "paper",
+    initial: np.ndarray | None = None,
+    events=(),
     **overrides,
 ) -> ScenarioResult:
-    """Run V-B2; ``overrides`` replace fields of :class:`Parameters` (e.g. ``seed=3``)."""
-    p = Parameters(**overrides)
+    """Run V-B2 in a ``formulation`` (see the module docstring).
+
+    Args:
+        initial: (n_r, 2) initial positions; default :func:`initial_positions`.
+        events: extra :class:`~hompc.sim.Event` objects for the closed loop.
+        overrides: fields of :class:`Parameters` (e.g. ``seed=3``).
+    """
+    p = parameters(formulation, **overrides)
     mpc, tasks = build(method, order, kappa, p)
-    start = initial_positions(p)
-    sim = simulate(mpc, list(start), p.duration_s, progress=progress)
-    options = {"method": method, "order": order, "kappa": kappa if method == "weighted" else None}
+    start = initial_positions(p) if initial is None else np.asarray(initial, dtype=float)
+    sim = simulate(mpc, list(start), p.duration_s, events=list(events), progress=progress)
+    options = {
+        "method": method,
+        "order": order,
+        "kappa": kappa if method == "weighted" else None,
+        "formulation": formulation,
+    }
     extras = {
         "obstacles": [(p.obstacle_centre, p.obstacle_radius_m)],
         "formation": formation_distances(p.square_side_m),
@@ -224,7 +296,8 @@ SCENARIO = register(
             METHOD,
             Option("order", "formation-first", ORDERS, help="formation above centroid (Fig. 5) or below (Fig. 6)"),
             Option("kappa", 10.0, kind=float, help="weighted mode: the task at position p weighs kappa^-p"),
+            FORMULATION,
         ),
-        runner=lambda method, order, kappa: run(method, order, kappa),
+        runner=lambda method, order, kappa, formulation: run(method, order, kappa, formulation=formulation),
     )
 )

@@ -8,7 +8,7 @@ from hompc.errors import TaskError
 from hompc.linearisation import LinearisationPoint
 from hompc.task import Task
 from hompc.tasks.base import FleetTask
-from hompc.tasks.goal import position_equality
+from hompc.tasks.goal import check_row_form, position_equality
 from hompc.voronoi import Density, Rectangle, voronoi_centroids
 
 __all__ = ["Coverage"]
@@ -24,7 +24,9 @@ class Coverage(FleetTask):
         r~_{i,k} = c_{V_i} - r_bar_{i,k}
 
     Moving every robot to its centroid is the gradient step that locally
-    minimises the coverage cost of eq. (22).
+    minimises the coverage cost of eq. (22). With ``rows="lookahead"`` (the
+    authors' code) the targets hold for the one-step prediction
+    ``F(s_k, u_{k-1})`` instead (see :mod:`hompc.tasks.goal`).
 
     Args:
         area: ``(xmin, xmax, ymin, ymax)`` [m] or a :class:`~hompc.voronoi.Rectangle`.
@@ -33,6 +35,7 @@ class Coverage(FleetTask):
         resolution: subdivision of the quadrature for a non-uniform density.
         robots, steps, name: see :class:`~hompc.tasks.base.FleetTask`; only the
             selected robots generate cells.
+        rows: ``"state"`` (eq. 24, default) or ``"lookahead"``.
 
     After :meth:`rows`, ``cells``, ``centroids`` and ``generators`` hold the
     last partition (for plots). Shapes: ``A`` in R^{(2 m q) x n}, ``b`` in R^{2 m q}.
@@ -50,8 +53,10 @@ class Coverage(FleetTask):
         robots=None,
         steps=None,
         name: str | None = None,
+        rows: str = "state",
     ) -> None:
         super().__init__(robots=robots, steps=steps, name=name)
+        self.row_form = check_row_form(rows, self.name)
         self.area = Rectangle.of(area)
         if density is not None and not callable(density):
             raise TaskError(f"task {self.name!r}: density must be callable (M, 2) -> (M,) or None")
@@ -72,4 +77,4 @@ class Coverage(FleetTask):
         generators = point.positions[robots, 0]
         centroids, cells = self.partition(generators)
         self.generators, self.centroids, self.cells = generators, centroids, cells
-        return position_equality(point, robots, steps, centroids, self.name)
+        return position_equality(point, robots, steps, centroids, self.name, rows=self.row_form)
