@@ -1,6 +1,6 @@
 """Benchmarks of Section VI: Table II, the real-time factor of Fig. 7, and the QP backends.
 
-Three commands (``python -m hompc bench ...``), each printing a table and,
+Four commands (``python -m hompc bench ...``), each printing a table and,
 with ``--json OUT``, writing a list of plain records:
 
 * ``table2``: the four Table II scenarios (V-A1, V-A2, V-B1 with six unicycles,
@@ -22,6 +22,10 @@ with ``--json OUT``, writing a list of plain records:
   Peak RSS is the high-water mark of the fresh process that ran the cell. A
   cell that exceeds ``--budget`` seconds is stopped and reported as
   ``over budget`` with what it managed (never dropped).
+* ``authors``: hompc beside the authors' public implementation, run by their own
+  interpreter in a subprocess (:mod:`~hompc.bench.authors`): the same initial states,
+  whole closed-loop runs of both in one session, the trajectories compared.
+  It needs their checkout (``--python``, ``--pythonpath``).
 * ``solvers``: every registered backend, plus DAQP's native hierarchical mode
   (:func:`hompc.backends.daqp_backend.solve_hierarchy_daqp`), on the same
   problem sets (random hierarchies, the planar examples, hierarchies captured
@@ -42,8 +46,10 @@ Modules:
 * :mod:`~hompc.bench.runner`: one case in a fresh process (:func:`run_case`), many of them
   on joblib or Dask (:func:`sweep`);
 * :mod:`~hompc.bench.problems`: the controllers and problem sets being measured;
-* :mod:`~hompc.bench.table2`, :mod:`~hompc.bench.rtf`, :mod:`~hompc.bench.solvers`: the three
+* :mod:`~hompc.bench.table2`, :mod:`~hompc.bench.rtf`, :mod:`~hompc.bench.solvers`: three
   benchmarks (cases, the child that measures one, the records);
+* :mod:`~hompc.bench.authors` and its driver :mod:`~hompc.bench.authors_driver` (run by the
+  authors' interpreter): the side-by-side benchmark;
 * :mod:`~hompc.bench.tables`: their printed tables;
 * :mod:`~hompc.bench.ablation`: the step profile and the ablations of chapter 7;
 * :mod:`~hompc.bench.cli`: the ``bench`` command line (``python -m hompc bench`` or
@@ -53,6 +59,7 @@ Every public name of these modules is importable from ``hompc.bench``.
 """
 
 from hompc.bench.ablation import WHOLE_SVD_MAX_COLUMNS, fast_path_ablation, profile_step, split_ablation
+from hompc.bench.authors import AUTHORS_CASES, ReplayCascadeEnds, bench_authors
 from hompc.bench.cli import add_parser, main, run_command
 from hompc.bench.machine import THREAD_ENV, machine_info, package_versions
 from hompc.bench.problems import (
@@ -77,7 +84,7 @@ from hompc.bench.table2 import (
     TARGET_VB2_STEP_MS,
     bench_table2,
 )
-from hompc.bench.tables import format_rtf, format_solvers, format_table2
+from hompc.bench.tables import format_authors, format_rtf, format_solvers, format_table2
 
 __all__ = [
     # settings, reference values and targets
@@ -96,6 +103,7 @@ __all__ = [
     "AUTHORS_RTF",
     "TARGET_RTF",
     "SOLVER_BACKENDS",
+    "AUTHORS_CASES",
     "DAQP_HIERARCHICAL",
     "MPC_SETS",
     "WHOLE_SVD_MAX_COLUMNS",
@@ -108,6 +116,9 @@ __all__ = [
     "bench_table2",
     "bench_rtf",
     "bench_solvers",
+    "bench_authors",
+    "ReplayCascadeEnds",
+    "format_authors",
     "format_table2",
     "format_rtf",
     "format_solvers",

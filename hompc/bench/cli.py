@@ -1,4 +1,4 @@
-"""The command line: ``python -m hompc bench table2|rtf|solvers`` and ``python -m hompc.bench``,
+"""The command line: ``python -m hompc bench table2|rtf|solvers|authors`` and ``python -m hompc.bench``,
 including the internal ``_case JSON`` entry that a fresh process of :func:`~hompc.bench.runner.run_case` runs."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from hompc.bench.rtf import RTF_HORIZONS, RTF_ROBOTS, _rtf_child, bench_rtf
 from hompc.bench.runner import _emit
 from hompc.bench.solvers import _solvers_child, bench_solvers
 from hompc.bench.table2 import _table2_child, bench_table2
-from hompc.bench.tables import format_rtf, format_solvers, format_table2
+from hompc.bench.tables import format_authors, format_rtf, format_solvers, format_table2
 
 
 def _child(case: dict) -> list[dict]:
@@ -40,7 +40,7 @@ def _write_json(records, path: str | None) -> None:
 
 
 def _add_commands(p: argparse.ArgumentParser) -> None:
-    """Give the parser of ``bench`` its sub-commands ``table2``, ``rtf`` and ``solvers``."""
+    """Give the parser of ``bench`` its sub-commands ``table2``, ``rtf``, ``solvers`` and ``authors``."""
     bsub = p.add_subparsers(dest="bench", required=True)
 
     def common(q) -> None:
@@ -65,12 +65,21 @@ def _add_commands(p: argparse.ArgumentParser) -> None:
     q.add_argument("--sets", nargs="+", help=f"problem sets (default: {default_sets})")
     q.add_argument("--repeats", type=int, default=3)
     common(q)
+    q = bsub.add_parser(
+        "authors", help="hompc beside the authors' implementation: same starts, one session (needs their checkout)"
+    )
+    q.add_argument("--python", required=True, metavar="AUTHORS_PYTHON", help="the authors' interpreter")
+    q.add_argument("--pythonpath", required=True, metavar="AUTHORS_PYTHONPATH", help="PYTHONPATH of their packages")
+    q.add_argument("--repeats", type=int, default=3, help="timed runs per side and case, after a warm-up")
+    q.add_argument("--cases", nargs="+", help="authors' cases (default all: a1-*, a2-*, b1-6u-fixed, b2-...)")
+    q.add_argument("--json", metavar="OUT", help="write the records to this JSON file")
+    q.add_argument("--npz", metavar="OUT", help="trajectories (default: beside --json, *_trajectories.npz)")
     p.set_defaults(func=run_command)
 
 
 def add_parser(sub) -> None:
-    """Add the ``bench`` command (with ``table2``, ``rtf``, ``solvers``) to an argparse sub-parser set."""
-    _add_commands(sub.add_parser("bench", help="benchmarks of Section VI: table2, rtf (Fig. 7), solvers"))
+    """Add the ``bench`` command (with ``table2``, ``rtf``, ``solvers``, ``authors``) to an argparse sub-parser set."""
+    _add_commands(sub.add_parser("bench", help="benchmarks of Section VI: table2, rtf (Fig. 7), solvers, authors"))
 
 
 def run_command(args) -> int:
@@ -79,6 +88,16 @@ def run_command(args) -> int:
     if args.bench == "table2":
         records = bench_table2(repeats=args.repeats, workers=args.workers, scheduler=args.scheduler)
         text = format_table2(records)
+    elif args.bench == "authors":
+        from hompc.bench.authors import bench_authors, write_trajectories
+
+        records, trajectories = bench_authors(args.python, args.pythonpath, cases=args.cases, repeats=args.repeats)
+        text = format_authors(records)
+        npz = args.npz or (
+            str(Path(args.json).with_name(Path(args.json).stem + "_trajectories.npz")) if args.json else None
+        )
+        if npz:
+            print(f"wrote {write_trajectories(trajectories, npz)}")
     elif args.bench == "rtf":
         records = bench_rtf(
             robots=args.robots,

@@ -74,6 +74,37 @@ def format_table2(records: Sequence[dict]) -> str:
     return tabulate(rows, head, tablefmt="simple", disable_numparse=True) + "\n" + note
 
 
+def format_authors(records: Sequence[dict]) -> str:
+    """``bench authors``: both implementations' whole runs and how far their trajectories are apart."""
+    from tabulate import tabulate
+
+    rows = []
+    for r in records:
+        replay = r.get("replay") or {}
+        rows.append(
+            [
+                r["variant"],
+                r["formulation"],
+                _fmt(r.get("authors_wall_s"), ".3f"),
+                _fmt(r.get("hompc_wall_s"), ".3f"),
+                _fmt(r.get("ratio"), ".1f"),
+                _fmt(r.get("max_position_deviation_m"), ".2g"),
+                _fmt(r.get("final_position_deviation_m"), ".2g"),
+                _fmt(replay.get("max_position_deviation_m"), ".2g", ""),
+                r.get("authors_failed_level_qps", "-"),
+            ]
+        )
+    head = ["case", "hompc formulation", "authors s", "hompc s", "ratio", "max dev m", "final dev m"]
+    head += ["replayed max dev m", "authors failed QPs"]
+    note = (
+        "whole closed-loop runs in process, no plotting, medians of the timed runs after a warm-up; "
+        "ratio = authors / hompc; deviation = largest distance between the two implementations' robot "
+        "positions at the same sample (same initial states); replayed = hompc's authors formulation with "
+        "the authors' failed levels (and those below) left out at the steps where their cascade ended"
+    )
+    return tabulate(rows, head, tablefmt="simple", disable_numparse=True) + "\n" + note
+
+
 def format_rtf(records: Sequence[dict]) -> str:
     """Fig. 7 as a table: RTF per cell, peak memory, status."""
     from tabulate import tabulate
