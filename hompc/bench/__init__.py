@@ -13,8 +13,8 @@ with ``--json OUT``, writing a list of plain records:
   matrices. ``step_median_ms`` is the median of
   :attr:`~hompc.mpc.StepResult.step_time`, the whole step from the measured state
   to the applied input (setup, solve, and the plan read from the solution).
-  Medians over ``--repeats`` runs; the paper's values, the authors'
-  implementation and the issue's targets are printed beside them.
+  Medians over ``--repeats`` runs; the paper's values and the issue's
+  targets are printed beside them (the authors' implementation: ``authors``).
 * ``rtf``: Fig. 7 extended. Coverage (V-B1) with omnidirectional robots in
   ``[-20, 20]^2``, MPC at 20 Hz; for each cell ``(n_r, n_c)`` a closed loop of
   ``--warmup`` untimed steps and ``--steps`` timed ones. RTF = median time of
@@ -76,7 +76,6 @@ from hompc.bench.rtf import AUTHORS_RTF, RTF_HORIZONS, RTF_ROBOTS, TARGET_RTF, b
 from hompc.bench.runner import run_case, sweep
 from hompc.bench.solvers import DAQP_HIERARCHICAL, SOLVER_BACKENDS, bench_solvers
 from hompc.bench.table2 import (
-    AUTHORS_TABLE2_RUN_S,
     PAPER_TABLE2,
     TABLE2_CASES,
     TABLE2_LABELS,
@@ -97,7 +96,6 @@ __all__ = [
     "TABLE2_CASES",
     "TABLE2_LABELS",
     "PAPER_TABLE2",
-    "AUTHORS_TABLE2_RUN_S",
     "TARGET_TABLE2_RUN_S",
     "TARGET_VB2_STEP_MS",
     "AUTHORS_RTF",

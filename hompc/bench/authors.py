@@ -272,6 +272,17 @@ def _time_to_goal(states: np.ndarray, dt: float) -> float:
     return time_to_reach(np.arange(d.size) * dt, d, p.reach_radius_m)
 
 
+def _plain(value):
+    """Arguments as JSON can hold them: infinite weights as the string ``"inf"``."""
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_plain(v) for v in value]
+    if isinstance(value, float) and not np.isfinite(value):
+        return "inf" if value > 0 else "-inf"
+    return value
+
+
 def _printed_time_to_goal(printed: Sequence[str]) -> float | None:
     for line in printed:
         if "time to reach the goal" in line.lower():
@@ -350,7 +361,7 @@ def bench_authors(
                 "formulation": formulation,
                 "authors_case": name,
                 "authors_function": a.get("function"),
-                "authors_arguments": a.get("arguments"),
+                "authors_arguments": _plain(a.get("arguments")),
                 "hompc_scenario": scenario,
                 "hompc_options": recorded.options,
                 "authors_wall_s": authors_wall,

@@ -39,6 +39,7 @@ import time
 import numpy as np
 
 #: Case name -> (scenario, variant, module, function, keyword arguments); weights as their ``main()`` uses them.
+#: A hard weight must be the object ``numpy.inf``: their weighted solver tests ``weight is np.inf``.
 CASES = {
     "a1-hierarchical": ("V-A1", "hierarchical", "toy_problem_1", "exp", {"hierarchical": True}),
     "a1-weighted-10": (
@@ -46,7 +47,7 @@ CASES = {
         "weighted kappa=10",
         "toy_problem_1",
         "exp",
-        {"hierarchical": False, "weights": [float("inf"), float("inf"), 1.0, 0.1, 0.1]},
+        {"hierarchical": False, "weights": [np.inf, np.inf, 1.0, 0.1, 0.1]},
     ),
     "a1-weighted-100": (
         "V-A1",

@@ -1,5 +1,6 @@
 """``bench table2``: whole closed-loop runs of the four Table II scenarios, hierarchical and weighted,
-with the paper's values, the authors' run times and the issue's targets."""
+with the paper's values and the issue's targets. The authors' implementation is measured beside
+hompc, in the same session, by ``bench authors`` (:mod:`hompc.bench.authors`)."""
 
 from __future__ import annotations
 
@@ -30,13 +31,6 @@ PAPER_TABLE2 = {
     "multiple-tasks": {"setup_s": 0.102, "hierarchical_solve_s": 0.174, "weighted_solve_s": 0.056},
     "coverage-charging": {"setup_s": 1.6, "hierarchical_solve_s": 4.19, "weighted_solve_s": 2.72},
     "formation-centroid": {"setup_s": 0.45, "hierarchical_solve_s": 0.74, "weighted_solve_s": 1.05},
-}
-#: The authors' public implementation on this machine kind (issue 5): whole run [s], (low, high).
-AUTHORS_TABLE2_RUN_S = {
-    "conflicting-goals": (3.3, 3.3),
-    "multiple-tasks": (4.7, 4.7),
-    "coverage-charging": (23.5, 23.5),
-    "formation-centroid": (23.0, 28.0),
 }
 #: Issue 5 targets: whole closed-loop run, setup plus solve, quadprog, one core [s].
 TARGET_TABLE2_RUN_S = {
@@ -89,8 +83,7 @@ def bench_table2(
 
     Each record has the medians over the repeats (``setup_s``, ``solve_s``,
     ``total_s``, ``wall_s``, ``step_median_ms``), the per-repeat values
-    (``runs``), ``steps``, the paper's values, the authors' whole-run time, the
-    issue's target, and the hierarchical / weighted ratios of the same run
+    (``runs``), ``steps``, the paper's values, the issue's target, and the hierarchical / weighted ratios of the same run
     (``ratio_solve``, ``ratio_total``, on both records of a scenario).
     """
     specs = [
@@ -129,7 +122,6 @@ def bench_table2(
                 "kpis": done[0]["kpis"] if done else {},
                 "paper_setup_s": paper.get("setup_s"),
                 "paper_solve_s": paper.get(f"{method}_solve_s"),
-                "authors_run_s": list(AUTHORS_TABLE2_RUN_S[name]) if name in AUTHORS_TABLE2_RUN_S else None,
                 "target_run_s": TARGET_TABLE2_RUN_S.get(name) if method == "hierarchical" else None,
                 "peak_rss_mb": max((d["peak_rss_mb"] for d in done), default=None),
                 "machine": done[0]["machine"] if done else machine_info(),

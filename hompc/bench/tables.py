@@ -28,7 +28,6 @@ def format_table2(records: Sequence[dict]) -> str:
 
     rows = []
     for r in records:
-        authors_text = _range_text(r.get("authors_run_s"))
         rows.append(
             [
                 r["label"],
@@ -40,7 +39,6 @@ def format_table2(records: Sequence[dict]) -> str:
                 _fmt(r["solve_s"]),
                 _fmt(r["total_s"]),
                 _fmt(r["step_median_ms"], ".2f"),
-                authors_text if r["method"] == "hierarchical" else "",
                 _fmt(r.get("target_run_s"), "g", ""),
                 _fmt(r.get("paper_ratio_solve"), ".2f") if r["method"] == "hierarchical" else "",
                 _fmt(r.get("ratio_solve"), ".2f") if r["method"] == "hierarchical" else "",
@@ -58,7 +56,6 @@ def format_table2(records: Sequence[dict]) -> str:
         "solve",
         "setup+solve",
         "step ms (med)",
-        "authors' run",
         "target",
         "paper h/w",
         "h/w solve",

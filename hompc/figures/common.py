@@ -1,17 +1,78 @@
-"""What every figure module shares: axes, robot colours, deterministic files, tables.
+"""What every figure module shares: axes, robot colours, deterministic files, tables, committed records.
 
 :func:`save_figure` writes PNG and SVG with fixed metadata and :func:`write_table`
 writes CSV and Markdown, so a second ``make figures`` gives identical files.
-This module draws no figure itself.
+:func:`authors_bench` reads the committed records of ``bench authors``
+(``bench/authors.json`` and ``bench/authors_trajectories.npz``), from which
+chapters 3-7 overlay the authors' runs on ours. This module draws no figure itself.
 """
 
 from __future__ import annotations
 
+import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import matplotlib.pyplot as plt
+import numpy as np
 
-__all__ = ["axes_or_new", "robot_colors", "save_figure", "write_table"]
+__all__ = [
+    "BENCH_DIR",
+    "AUTHORS_STYLE",
+    "AuthorsBench",
+    "authors_bench",
+    "axes_or_new",
+    "robot_colors",
+    "save_figure",
+    "write_table",
+]
+
+#: Where the committed benchmark results live (the repository's ``bench/``).
+BENCH_DIR = Path(__file__).resolve().parents[2] / "bench"
+
+#: How the authors' trajectories are drawn over ours.
+AUTHORS_STYLE = {"color": "0.15", "ls": (0, (2, 2)), "lw": 1.2}
+
+
+@dataclass
+class AuthorsBench:
+    """The committed records of ``python -m hompc bench authors`` and their trajectories.
+
+    Attributes:
+        records: the JSON records (one per authors' case and hompc formulation).
+        trajectories: name -> (T+1, n_r, ns): ``authors__CASE``, ``hompc_paper__CASE``,
+            ``hompc_authors__CASE``, ``hompc_authors_replayed__CASE``.
+    """
+
+    records: list[dict]
+    trajectories: dict[str, np.ndarray]
+
+    def record(self, case: str, formulation: str = "authors") -> dict:
+        """The record of an authors' case (``a2-hierarchical``, ...) and a hompc formulation."""
+        for r in self.records:
+            if r["authors_case"] == case and r["formulation"] == formulation:
+                return r
+        raise KeyError(f"no record for case {case!r}, formulation {formulation!r}")
+
+    def trajectory(self, case: str, who: str = "authors") -> np.ndarray:
+        """(T+1, n_r, ns) of ``who`` = ``authors``, ``hompc_paper``, ``hompc_authors`` or ``hompc_authors_replayed``."""
+        return self.trajectories[f"{who}__{case}"]
+
+    def deviation(self, case: str, who: str) -> np.ndarray:
+        """(T+1,) largest distance over the robots between the authors' positions and ``who``'s, per sample."""
+        A, H = self.trajectory(case), self.trajectory(case, who)
+        return np.linalg.norm(A[:, :, :2] - H[:, :, :2], axis=2).max(axis=1)
+
+
+def authors_bench(folder: str | Path | None = None) -> AuthorsBench | None:
+    """The committed ``bench/authors.json`` and ``bench/authors_trajectories.npz``, or ``None`` if absent."""
+    folder = Path(folder or BENCH_DIR)
+    records, npz = folder / "authors.json", folder / "authors_trajectories.npz"
+    if not (records.exists() and npz.exists()):
+        return None
+    with np.load(npz) as data:
+        trajectories = {k: data[k] for k in data.files}
+    return AuthorsBench(json.loads(records.read_text()), trajectories)
 
 
 def axes_or_new(ax):

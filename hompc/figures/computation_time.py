@@ -18,6 +18,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 import pandas as pd
 
+from hompc.figures.common import BENCH_DIR
+
 __all__ = [
     "BENCH_DIR",
     "load_bench",
@@ -30,9 +32,6 @@ __all__ = [
     "plot_solvers",
     "plot_profile",
 ]
-
-#: Where the committed benchmark results live (the repository's ``bench/``).
-BENCH_DIR = Path(__file__).resolve().parents[2] / "bench"
 
 _METHOD_COLORS = {"hierarchical": "tab:blue", "weighted": "tab:orange"}
 
