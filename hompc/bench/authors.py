@@ -372,6 +372,7 @@ def bench_authors(
                 "authors_recording_wall_s": a.get("warmup_wall_s"),
                 "repeats": repeats,
                 "steps": int(A.shape[0] - 1),
+                "dt_s": dt,
                 **compare(A, H, dt),
                 "final_state_authors": A[-1].tolist(),
                 "final_state_hompc": H[-1].tolist(),

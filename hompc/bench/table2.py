@@ -83,8 +83,9 @@ def bench_table2(
 
     Each record has the medians over the repeats (``setup_s``, ``solve_s``,
     ``total_s``, ``wall_s``, ``step_median_ms``), the per-repeat values
-    (``runs``), ``steps``, the paper's values, the issue's target, and the hierarchical / weighted ratios of the same run
-    (``ratio_solve``, ``ratio_total``, on both records of a scenario).
+    (``runs``), ``steps``, the paper's values, the issue's target, and the
+    hierarchical / weighted ratios of the same run (``ratio_solve``,
+    ``ratio_total``, on both records of a scenario).
     """
     specs = [
         {"kind": "table2", "scenario": name, "method": method, "options": dict(opts), "repeat": r}

@@ -21,6 +21,9 @@ __all__ = [
     "AUTHORS_STYLE",
     "AuthorsBench",
     "authors_bench",
+    "WHO_LABELS",
+    "plot_paths_beside_authors",
+    "plot_deviation_from_authors",
     "axes_or_new",
     "robot_colors",
     "save_figure",
@@ -58,10 +61,57 @@ class AuthorsBench:
         """(T+1, n_r, ns) of ``who`` = ``authors``, ``hompc_paper``, ``hompc_authors`` or ``hompc_authors_replayed``."""
         return self.trajectories[f"{who}__{case}"]
 
+    def dt(self, case: str) -> float:
+        """The sample period of a case's trajectories [s]."""
+        rec = next(r for r in self.records if r["authors_case"] == case)
+        return float(rec.get("dt_s", 0.1))
+
     def deviation(self, case: str, who: str) -> np.ndarray:
         """(T+1,) largest distance over the robots between the authors' positions and ``who``'s, per sample."""
         A, H = self.trajectory(case), self.trajectory(case, who)
         return np.linalg.norm(A[:, :, :2] - H[:, :, :2], axis=2).max(axis=1)
+
+
+#: Legend labels of the trajectories of ``bench authors``.
+WHO_LABELS = {
+    "authors": "authors' code",
+    "hompc_paper": "hompc, paper formulation",
+    "hompc_authors": "hompc, authors' formulation",
+    "hompc_authors_replayed": "hompc, authors' formulation, their failed levels replayed",
+}
+
+
+def plot_paths_beside_authors(ax, bench: AuthorsBench, case: str, who: str, colors=None):
+    """Every robot's path of ``who`` (solid) with the authors' (dashed) on ``ax``; circles mark the starts."""
+    A, H = bench.trajectory(case), bench.trajectory(case, who)
+    colors = colors or robot_colors(A.shape[1])
+    for i in range(A.shape[1]):
+        ax.plot(H[:, i, 0], H[:, i, 1], color=colors[i], lw=2.0, alpha=0.8)
+        ax.plot(A[:, i, 0], A[:, i, 1], **AUTHORS_STYLE)
+        ax.plot(*A[0, i, :2], "o", color=colors[i], mfc="white", ms=5)
+        ax.plot(*A[-1, i, :2], "s", color="0.15", mfc="none", ms=6)
+        ax.plot(*H[-1, i, :2], "o", color=colors[i], ms=5)
+    ax.set_aspect("equal")
+    ax.grid(alpha=0.3)
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(f"{WHO_LABELS.get(who, who)} (solid)\nand the authors' code (dashed)", fontsize=9)
+    return ax
+
+
+def plot_deviation_from_authors(ax, bench: AuthorsBench, case: str, whos=None):
+    """Largest distance over the robots between each of ``whos`` and the authors' positions, per sample (log)."""
+    whos = whos or [w for w in ("hompc_paper", "hompc_authors", "hompc_authors_replayed")
+                    if f"{w}__{case}" in bench.trajectories]  # fmt: skip
+    dt = bench.dt(case)
+    for who in whos:
+        dev = bench.deviation(case, who)
+        ax.semilogy(np.arange(dev.size) * dt, np.maximum(dev, 1e-12), label=WHO_LABELS.get(who, who))
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("largest position gap [m] (floor 1e-12)")
+    ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    return ax
 
 
 def authors_bench(folder: str | Path | None = None) -> AuthorsBench | None:

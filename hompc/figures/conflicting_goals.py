@@ -1,7 +1,9 @@
 """Fig. 1 and Table I (Section V-A1, ``conflicting-goals``): three conflicting goals for one unicycle.
 
 Writes ``fig1_conflicting_goals`` (Fig. 1, paths), ``fig1_distance_to_goal``,
-``fig1_kappa_sweep`` and the table ``table1`` (Table I, paper beside ours).
+``fig1_kappa_sweep`` and the table ``table1`` (Table I, paper beside ours); with the
+committed ``bench authors`` records also ``fig1_authors`` (their paths over ours) and
+``table1_authors`` (Table I from their runs and ours in both formulations).
 The plotting functions return a matplotlib ``Figure`` built from
 :class:`~hompc.scenarios.base.ScenarioResult` objects.
 """
@@ -13,7 +15,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
-from hompc.figures.common import save_figure, write_table
+from hompc.figures.common import AUTHORS_STYLE, AuthorsBench, authors_bench, save_figure, write_table
 from hompc.scenarios.base import ScenarioResult
 from hompc.scenarios.conflicting_goals import PAPER, Parameters, run, weighted_equilibrium
 
@@ -24,8 +26,19 @@ __all__ = [
     "table_one_runs",
     "table_one_rows",
     "kappa_sweep",
+    "AUTHORS_TABLE_ONE_CASES",
+    "authors_table_one_rows",
+    "plot_authors_paths",
     "make",
 ]
+
+#: Table I rows of ``bench authors``: (method, kappa) -> the authors' case.
+AUTHORS_TABLE_ONE_CASES = {
+    ("hierarchical", None): "a1-hierarchical",
+    ("weighted", 10.0): "a1-weighted-10",
+    ("weighted", 100.0): "a1-weighted-100",
+    ("weighted", 1000.0): "a1-weighted-1000",
+}
 
 KAPPAS = (10.0, 100.0, 1000.0)
 
@@ -136,8 +149,69 @@ def kappa_sweep(kappas, hierarchical=None) -> dict[str, np.ndarray]:
             "max_gap": np.array(gap)}  # fmt: skip
 
 
+def authors_table_one_rows(bench: AuthorsBench) -> list[dict]:
+    """Table I from the committed side-by-side runs: the paper, the authors' code, hompc in both formulations.
+
+    The authors' time-to-goal is given twice: measured on their trajectory like ours
+    (first 1 m crossing, interpolated on the sample times), and as their script prints it.
+    """
+    a = np.array(Parameters().goal_a)
+    rows = []
+    for (method, kappa), case in AUTHORS_TABLE_ONE_CASES.items():
+        paper = PAPER[(method, kappa)]
+        rec_p, rec_a = bench.record(case, "paper"), bench.record(case, "authors")
+
+        def error(final) -> float:
+            return float(np.linalg.norm(np.asarray(final)[0, :2] - a))
+
+        rows.append(
+            {
+                "method": "prioritized" if method == "hierarchical" else "weighted",
+                "kappa": "/" if kappa is None else f"{kappa:g}",
+                "paper: time [s]": paper[0],
+                "authors' code, printed [s]": rec_p["time_to_goal_authors_printed_s"],
+                "authors' code, crossing [s]": rec_p["time_to_goal_authors_s"],
+                "hompc paper formulation [s]": rec_p["time_to_goal_hompc_s"],
+                "hompc authors' formulation [s]": rec_a["time_to_goal_hompc_s"],
+                "paper: error [m]": paper[1],
+                "authors' code: error [m]": error(rec_p["final_state_authors"]),
+                "hompc paper formulation: error [m]": error(rec_p["final_state_hompc"]),
+                "hompc authors' formulation: error [m]": error(rec_a["final_state_hompc"]),
+                "largest gap to the authors, paper formulation [m]": rec_p["max_position_deviation_m"],
+                "largest gap to the authors, authors' formulation [m]": rec_a["max_position_deviation_m"],
+            }
+        )
+    return rows
+
+
+def plot_authors_paths(bench: AuthorsBench, goals: dict[str, tuple[float, float]]):
+    """The authors' paths (dashed) over hompc's in both formulations, prioritized and weighted kappa = 10."""
+    fig, axes = plt.subplots(1, 2, figsize=(11.0, 5.2), sharey=True)
+    for ax, (case, title) in zip(
+        axes, (("a1-hierarchical", "prioritized"), ("a1-weighted-10", "weighted, kappa = 10"))
+    ):
+        for who, color, label in (("hompc_paper", "tab:blue", "hompc, paper formulation"),
+                                  ("hompc_authors", "tab:red", "hompc, authors' formulation")):  # fmt: skip
+            P = bench.trajectory(case, who)[:, 0]
+            ax.plot(P[:, 0], P[:, 1], color=color, lw=2.2, label=label)
+        A = bench.trajectory(case)[:, 0]
+        ax.plot(A[:, 0], A[:, 1], **AUTHORS_STYLE, label="authors' code")
+        for name, g in goals.items():
+            ax.plot(*g, "*", ms=14, color=_GOAL_COLORS.get(name, "k"), ls="none")
+            ax.add_patch(plt.Circle(g, 1.0, fill=False, ls=":", color=_GOAL_COLORS.get(name, "k")))
+        ax.plot(0, 0, "ko", mfc="white")
+        ax.set_aspect("equal")
+        ax.grid(alpha=0.3)
+        ax.set_xlabel("x [m]")
+        ax.set_title(title, fontsize=10)
+    axes[0].set_ylabel("y [m]")
+    axes[0].legend(fontsize=8, loc="upper right")
+    fig.tight_layout()
+    return fig
+
+
 def make(out: Path) -> list[Path]:
-    """Fig. 1, the distance plot, Table I and the kappa sweep."""
+    """Fig. 1, the distance plot, Table I, the kappa sweep, and the authors' runs beside ours."""
     runs = table_one_runs()
     goals = runs["hierarchical"].extras["goals"]
     paths = []
@@ -154,4 +228,10 @@ def make(out: Path) -> list[Path]:
     fig = plot_kappa_sweep(sweep["kappa"], sweep["simulated"], sweep["closed_form"], sweep["max_gap"])
     paths += save_figure(fig, out / "fig1_kappa_sweep")
     plt.close(fig)
+    bench = authors_bench()
+    if bench is not None:
+        fig = plot_authors_paths(bench, goals)
+        paths += save_figure(fig, out / "fig1_authors")
+        plt.close(fig)
+        paths += write_table(authors_table_one_rows(bench), out / "table1_authors")
     return paths

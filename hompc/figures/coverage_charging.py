@@ -11,6 +11,9 @@ Writes, as PNG and SVG:
 and the tables ``coverage_charging_claims`` (the paper's claims beside our
 numbers) and ``coverage_charging_kpis`` (every fleet, method and switch), as CSV
 and Markdown. Timings are left out so that a second run writes identical files.
+With the committed ``bench authors`` records also ``coverage_charging_authors``
+(the authors' run over ours, six unicycles, fixed switch, their starts) and the
+table ``coverage_charging_authors``.
 
 The plotting functions read a :class:`~hompc.scenarios.base.ScenarioResult` of
 the scenario (its ``sim``, ``extras`` and ``kpis``). Axes-level functions draw
@@ -28,9 +31,19 @@ import numpy as np
 from matplotlib.patches import Polygon, Rectangle
 
 from hompc.figures.animation import animate_fleet
-from hompc.figures.common import axes_or_new, robot_colors, save_figure, write_table
-from hompc.scenarios.coverage_charging import FLEETS, PAPER, run
-from hompc.voronoi import voronoi_centroids
+from hompc.figures.common import (
+    WHO_LABELS,
+    AuthorsBench,
+    authors_bench,
+    axes_or_new,
+    plot_deviation_from_authors,
+    plot_paths_beside_authors,
+    robot_colors,
+    save_figure,
+    write_table,
+)
+from hompc.scenarios.coverage_charging import FLEETS, PAPER, Parameters, run, stations
+from hompc.voronoi import coverage_cost, voronoi_centroids
 
 __all__ = [
     "plot_snapshot",
@@ -43,8 +56,14 @@ __all__ = [
     "all_runs",
     "claims_rows",
     "kpi_rows",
+    "AUTHORS_CASE",
+    "authors_figure",
+    "authors_rows",
     "make",
 ]
+
+#: The V-B1 case of ``bench authors``: six unicycles, the fixed 15 s switch, the authors' starts.
+AUTHORS_CASE = "b1-6u-fixed"
 
 METHODS = ("hierarchical", "weighted")
 SWITCHES = ("battery", "fixed")
@@ -332,6 +351,61 @@ def kpi_rows(runs) -> list[dict]:
     return rows
 
 
+def authors_figure(bench: AuthorsBench):
+    """The authors' V-B1 run over hompc's (both formulations), and the position gap over time."""
+    p = Parameters()
+    fig, axes = plt.subplots(1, 3, figsize=(15.0, 5.0), gridspec_kw={"width_ratios": [1, 1, 1.2]})
+    st = stations(6, p.station_offset_m)
+    for ax, who in zip(axes[:2], ("hompc_paper", "hompc_authors")):
+        x0, x1, y0, y1 = p.area
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, ec="0.3", lw=1.2))
+        ax.plot(st[list(p.charging_robots), 0], st[list(p.charging_robots), 1], "P", color="k", ms=10)
+        plot_paths_beside_authors(ax, bench, AUTHORS_CASE, who)
+        ax.set_xlim(x0 - 1, x1 + 1)
+        ax.set_ylim(y0 - 1, y1 + 1)
+    plot_deviation_from_authors(axes[2], bench, AUTHORS_CASE)
+    axes[2].axvline(p.fixed_switch_s, color="0.5", ls=":", lw=1)
+    axes[2].set_title("gap to the authors' run (dotted: the 15 s switch)", fontsize=9)
+    fig.tight_layout()
+    return fig
+
+
+def authors_rows(bench: AuthorsBench) -> list[dict]:
+    """The authors' V-B1 run and hompc's, from the committed trajectories: cost, stations, gaps, frozen robots."""
+    p = Parameters()
+    st = stations(6, p.station_offset_m)
+    dt = bench.dt(AUTHORS_CASE)
+    k10, k15 = int(round(10.0 / dt)), int(round(p.fixed_switch_s / dt))
+    ends = {int(k): v for k, v in bench.record(AUTHORS_CASE, "authors")["authors_cascade_ends"].items()}
+    rows = []
+    for who in ("authors", "hompc_paper", "hompc_authors", "hompc_authors_replayed"):
+        if f"{who}__{AUTHORS_CASE}" not in bench.trajectories:
+            continue
+        P = bench.trajectory(AUTHORS_CASE, who)[:, :, :2]
+        speed = np.linalg.norm(np.diff(P, axis=0), axis=2) / dt  # (T, n_r)
+        others = [i for i in range(P.shape[1]) if i not in p.charging_robots]
+        still = speed[:, others].max(axis=1) < 0.02
+        still_after_switch = np.flatnonzero(still[k15:]) + k15
+        rec = None if who == "authors" else bench.record(AUTHORS_CASE, "authors" if "authors" in who else "paper")
+        row = {
+            "run": WHO_LABELS[who],
+            "coverage cost at 10 s [m^4]": coverage_cost(P[k10], p.area),
+            "coverage cost at 25 s [m^4]": coverage_cost(P[-1], p.area),
+            "robot 0 to station at 25 s [m]": float(np.linalg.norm(P[-1, 0] - st[0])),
+            "robot 1 to station at 25 s [m]": float(np.linalg.norm(P[-1, 1] - st[1])),
+            "steps after 15 s with robots 2-5 below 2 cm/s": int(still_after_switch.size),
+        }
+        if who == "authors":
+            row["largest gap to the authors [m]"] = 0.0
+            row["their cascade ended at coverage, steps"] = sum(1 for k, v in ends.items() if k >= k15 and v == 4)
+        elif who == "hompc_authors_replayed":
+            row["largest gap to the authors [m]"] = rec["replay"]["max_position_deviation_m"]
+        else:
+            row["largest gap to the authors [m]"] = rec["max_position_deviation_m"]
+        rows.append(row)
+    return rows
+
+
 def make(out: Path) -> list[Path]:
     """Section V-B1: Figs. 3 and 4, coverage cost, battery against fixed switch, claims and KPI tables."""
     out = Path(out)
@@ -355,4 +429,10 @@ def make(out: Path) -> list[Path]:
         plt.close(fig)
     paths += write_table(claims_rows(runs), out / "coverage_charging_claims")
     paths += write_table(kpi_rows(runs), out / "coverage_charging_kpis")
+    bench = authors_bench()
+    if bench is not None:
+        fig = authors_figure(bench)
+        paths += save_figure(fig, out / "coverage_charging_authors")
+        plt.close(fig)
+        paths += write_table(authors_rows(bench), out / "coverage_charging_authors")
     return paths

@@ -3,7 +3,9 @@
 Writes ``fig5_formation_first`` (Fig. 5) and ``fig6_centroid_first`` (Fig. 6),
 the error curves over time ``formation_centroid_errors`` (hierarchical) and
 ``formation_centroid_weighted``, and the KPI table ``table_formation_centroid``
-(the paper's centroid error beside ours).
+(the paper's centroid error beside ours). With the committed ``bench authors``
+records also ``formation_centroid_authors`` (the authors' formation-first run over
+ours, from their starts) and the table ``formation_centroid_authors``.
 
 The plotting functions read :class:`~hompc.scenarios.base.ScenarioResult`
 objects of the scenario (their ``extras`` carry the obstacle, the formation
@@ -20,9 +22,20 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.patches import Circle
 
-from hompc.figures.common import axes_or_new, robot_colors, save_figure, write_table
+from hompc.figures.common import (
+    AUTHORS_STYLE,
+    WHO_LABELS,
+    AuthorsBench,
+    authors_bench,
+    axes_or_new,
+    plot_deviation_from_authors,
+    plot_paths_beside_authors,
+    robot_colors,
+    save_figure,
+    write_table,
+)
 from hompc.figures.mpc import plot_pair_distances
-from hompc.scenarios.formation_centroid import ORDERS, PAPER, run
+from hompc.scenarios.formation_centroid import ORDERS, PAPER, Parameters, formation_distances, run
 
 __all__ = [
     "CENTROID_COLOR",
@@ -39,8 +52,14 @@ __all__ = [
     "RUNS",
     "all_runs",
     "kpi_rows",
+    "AUTHORS_CASE",
+    "authors_figure",
+    "authors_rows",
     "make",
 ]
+
+#: The V-B2 case of ``bench authors``: formation first, the authors' starts.
+AUTHORS_CASE = "b2-formation-first"
 
 #: Colour of the centroid path (yellow in the paper's Figs. 5a and 6a).
 CENTROID_COLOR = "#e6b800"
@@ -253,6 +272,80 @@ def kpi_rows(runs: dict[tuple[str, str], object]) -> list[dict]:
     return rows
 
 
+def _from_positions(P: np.ndarray, p: Parameters, dt: float) -> dict:
+    """Centroid velocity error (T,), formation error (T+1,), pair gaps (T+1, P) of positions (T+1, n_r, 2).
+
+    For omnidirectional robots the plant holds ``u`` over a period and ``f = u``, so the
+    velocity over a period is exactly the applied input: the error from positions is the KPI.
+    """
+    v = np.diff(P.mean(axis=1), axis=0) / dt
+    cerr = np.linalg.norm(v - np.asarray(p.centroid_velocity_mps)[None], axis=1)
+    ferr = np.column_stack([np.linalg.norm(P[:, i] - P[:, j], axis=1) - d
+                            for (i, j), d in formation_distances(p.square_side_m).items()])  # fmt: skip
+    i, j = np.triu_indices(P.shape[1], k=1)
+    gaps = np.linalg.norm(P[:, i] - P[:, j], axis=-1)
+    return {"centroid": cerr, "formation": np.abs(ferr).max(axis=1), "gaps": gaps}
+
+
+def authors_figure(bench: AuthorsBench):
+    """The authors' V-B2 run over hompc's (both formulations), the gap over time and the centroid error."""
+    p = Parameters()
+    dt = bench.dt(AUTHORS_CASE)
+    fig = plt.figure(figsize=(15.0, 7.0))
+    grid = fig.add_gridspec(2, 2, height_ratios=[1.0, 1.0])
+    for col, who in enumerate(("hompc_paper", "hompc_authors")):
+        ax = fig.add_subplot(grid[0, col])
+        draw_obstacles(ax, [(p.obstacle_centre, p.obstacle_radius_m)])
+        plot_paths_beside_authors(ax, bench, AUTHORS_CASE, who)
+    plot_deviation_from_authors(fig.add_subplot(grid[1, 0]), bench, AUTHORS_CASE)
+    ax = fig.add_subplot(grid[1, 1])
+    for who in ("hompc_paper", "hompc_authors"):
+        err = _from_positions(bench.trajectory(AUTHORS_CASE, who)[:, :, :2], p, dt)["centroid"]
+        ax.plot(np.arange(err.size) * dt, err, lw=1.8, label=WHO_LABELS[who])
+    err = _from_positions(bench.trajectory(AUTHORS_CASE)[:, :, :2], p, dt)["centroid"]
+    ax.plot(np.arange(err.size) * dt, err, **AUTHORS_STYLE, label=WHO_LABELS["authors"])
+    ax.axhline(PAPER["formation-first"]["max_centroid_velocity_error_mps"], color="0.5", ls=":", lw=1)
+    ax.set(xlabel="t [s]", ylabel="centroid velocity error [m/s]", ylim=(0, 1.2))
+    ax.set_title("centroid velocity error (dotted: the paper's 0.7 m/s)", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig
+
+
+def authors_rows(bench: AuthorsBench) -> list[dict]:
+    """The authors' V-B2 run and hompc's, from the committed trajectories: the scenario's KPIs and the gaps."""
+    p = Parameters()
+    dt = bench.dt(AUTHORS_CASE)
+    k0 = int(round(p.settling_time_s / dt))
+    rows = []
+    for who in ("authors", "hompc_paper", "hompc_authors", "hompc_authors_replayed"):
+        if f"{who}__{AUTHORS_CASE}" not in bench.trajectories:
+            continue
+        P = bench.trajectory(AUTHORS_CASE, who)[:, :, :2]
+        m = _from_positions(P, p, dt)
+        clearance = np.linalg.norm(P - np.asarray(p.obstacle_centre), axis=-1) - p.obstacle_radius_m
+        if who == "authors":
+            gap = 0.0
+        elif who == "hompc_authors_replayed":
+            gap = bench.record(AUTHORS_CASE, "authors")["replay"]["max_position_deviation_m"]
+        else:
+            gap = bench.record(AUTHORS_CASE, who.split("_", 1)[1])["max_position_deviation_m"]
+        rows.append(
+            {
+                "run": WHO_LABELS[who],
+                "centroid error after 2 s, peak [m/s]": float(m["centroid"][k0:].max()),
+                "at t [s]": round(float((k0 + np.argmax(m["centroid"][k0:])) * dt), 1),
+                "formation error after 2 s, max [m]": float(m["formation"][k0:].max()),
+                "final formation error [m]": float(m["formation"][-1]),
+                "closest pair after the start [m]": float(m["gaps"][1:].min()),
+                "obstacle clearance, min [m]": float(clearance.min()),
+                "largest gap to the authors [m]": gap,
+            }
+        )
+    return rows
+
+
 def make(out: Path) -> list[Path]:
     """Figs. 5 and 6, the centroid and formation errors over time (both methods) and the KPI table."""
     runs = all_runs()
@@ -268,4 +361,10 @@ def make(out: Path) -> list[Path]:
         paths += save_figure(fig, out / stem)
         plt.close(fig)
     paths += write_table(kpi_rows(runs), out / "table_formation_centroid")
+    bench = authors_bench()
+    if bench is not None:
+        fig = authors_figure(bench)
+        paths += save_figure(fig, out / "formation_centroid_authors")
+        plt.close(fig)
+        paths += write_table(authors_rows(bench), out / "formation_centroid_authors")
     return paths
