@@ -1,6 +1,8 @@
 """Table II and Fig. 7 (Section VI): computation time, from the benchmark records (``bench/*.json``).
 
-Table II (:func:`table2_frame`, :func:`plot_table2`), Fig. 7 extended with
+Table II (:func:`table2_frame`, :func:`plot_table2`), the authors' implementation
+beside hompc on this machine in one session (:func:`authors_frame`,
+:func:`plot_authors_walls`, from ``bench authors``), Fig. 7 extended with
 memory (:func:`rtf_frame`, :func:`plot_rtf`), the solver comparison and the
 per-phase profile of one step. Every function takes the plain records written
 by ``python -m hompc bench ...`` (:mod:`hompc.bench`) and returns a pandas
@@ -24,6 +26,9 @@ __all__ = [
     "BENCH_DIR",
     "load_bench",
     "table2_frame",
+    "authors_frame",
+    "plot_authors_walls",
+    "TABLE2_AUTHORS_CASES",
     "rtf_frame",
     "solvers_frame",
     "profile_frame",
@@ -66,6 +71,62 @@ def table2_frame(records: Sequence[dict]) -> pd.DataFrame:
             }
         )
     return pd.DataFrame(rows).set_index(["scenario", "method"])
+
+
+#: Table II's four scenarios (hierarchical) in ``bench authors``: hompc scenario -> the authors' case.
+TABLE2_AUTHORS_CASES = {
+    "conflicting-goals": "a1-hierarchical",
+    "multiple-tasks": "a2-hierarchical",
+    "coverage-charging": "b1-6u-fixed",
+    "formation-centroid": "b2-formation-first",
+}
+
+
+def authors_frame(records: Sequence[dict], cases: Sequence[str] | None = None) -> pd.DataFrame:
+    """``bench authors``: whole-run walls of both implementations and their ratio, one row per case and formulation."""
+    rows = []
+    for r in records:
+        if cases is not None and r["authors_case"] not in cases:
+            continue
+        rows.append(
+            {
+                "case": r["variant"],
+                "hompc formulation": r["formulation"],
+                "authors' code [s]": r["authors_wall_s"],
+                "hompc [s]": r["hompc_wall_s"],
+                "authors / hompc": r["ratio"],
+                "authors' runs [s]": ", ".join(f"{w:.3f}" for w in r["authors_walls_s"]),
+                "hompc runs [s]": ", ".join(f"{w:.3f}" for w in r["hompc_walls_s"]),
+                "largest position gap [m]": r["max_position_deviation_m"],
+            }
+        )
+    return pd.DataFrame(rows).set_index(["case", "hompc formulation"])
+
+
+def plot_authors_walls(records: Sequence[dict], cases: Sequence[str] | None = None):
+    """Whole-run walls of the authors' code and of hompc (both formulations) per case, log scale, ratios on top."""
+    recs = [r for r in records if cases is None or r["authors_case"] in cases]
+    labels = list(dict.fromkeys(r["variant"] for r in recs))
+    fig, ax = plt.subplots(figsize=(max(6.0, 1.3 * len(labels)), 4.2))
+    x = np.arange(len(labels))
+    width = 0.27
+    authors = [next(r["authors_wall_s"] for r in recs if r["variant"] == lab) for lab in labels]
+    ax.bar(x - width, authors, width, color="0.35", label="authors' code")
+    for off, (form, color) in zip((0.0, width), (("paper", "tab:blue"), ("authors", "tab:red"))):
+        walls = [next((r for r in recs if r["variant"] == lab and r["formulation"] == form), None) for lab in labels]
+        ax.bar(x + off, [w["hompc_wall_s"] if w else np.nan for w in walls], width, color=color,
+               label=f"hompc, {form} formulation")  # fmt: skip
+        for xi, w in zip(x, walls):
+            if w:
+                ax.annotate(f"{w['ratio']:.0f}x", (xi + off, w["hompc_wall_s"]), ha="center", va="bottom", fontsize=7)
+    ax.set_xticks(x, [lab.replace(" ", "\n", 1) for lab in labels], fontsize=7)
+    ax.set_yscale("log")
+    ax.set_ylabel("whole closed-loop run [s]")
+    ax.grid(alpha=0.3, axis="y", which="both")
+    ax.legend(fontsize=7)
+    ax.set_title("same machine, same session; labels: authors / hompc", fontsize=9)
+    fig.tight_layout()
+    return fig
 
 
 def rtf_frame(records: Sequence[dict]) -> pd.DataFrame:
