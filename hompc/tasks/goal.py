@@ -1,8 +1,8 @@
 """Go-to-goal, eq. (21), and partial-state goals (Section V-A2).
 
 Two ways to write "state component ``c`` of robot ``i`` equals ``value``" at
-state step ``j = 1..nc`` (the keyword ``rows`` of :class:`Goal`,
-:class:`StateGoal`, :class:`~hompc.tasks.Coverage` and :func:`position_equality`):
+state step ``j = 1..nc`` (the keyword ``rows`` of :class:`~hompc.tasks.Goal`,
+:class:`~hompc.tasks.StateGoal`, :class:`~hompc.tasks.Coverage` and :func:`position_equality`):
 
 ``"state"`` (default, the paper's eqs. 21 and 24)
     on the planned state itself, ``s_{i,j,c} = value``::
