@@ -422,7 +422,7 @@ def run(
     method: str = "hierarchical",
     kappa: float = 10.0,
     fleet: str = "6u",
-    switch: str | None = None,
+    switch: str | None = "auto",
     progress: bool = False,
     formulation: str = "paper",
     initial: list | None = None,
@@ -432,14 +432,14 @@ def run(
     """Run V-B1 in a ``formulation`` (see the module docstring).
 
     Args:
-        switch: ``"battery"`` or ``"fixed"``; default ``battery`` for the paper's
-            formulation, ``fixed`` for the authors'.
+        switch: ``"battery"`` or ``"fixed"``; ``"auto"`` (or ``None``) is ``battery``
+            in the paper's formulation and ``fixed`` in the authors'.
         initial: per robot, the initial state; default :func:`initial_states`.
         events: extra :class:`~hompc.sim.Event` objects, run after the scenario's own.
         overrides: fields of :class:`Parameters` (e.g. ``seed=3``, ``threshold=0.25``).
     """
     p = parameters(formulation, **overrides)
-    if switch is None:
+    if switch in (None, "auto"):
         switch = "fixed" if formulation == "authors" else "battery"
     ctl = build(method, kappa, fleet, switch, p)
     start = initial_states(fleet, p) if initial is None else [np.asarray(x, dtype=float) for x in initial]
@@ -476,9 +476,9 @@ SCENARIO = register(
             Option("fleet", "6u", tuple(FLEETS), help="6u: six unicycles (Fig. 3); 4u2o: four unicycles + two omni"),
             Option(
                 "switch",
-                None,
-                SWITCHES,
-                help="battery threshold (paper) or fixed 15 s (code); default battery (formulation authors: fixed)",
+                "auto",
+                ("auto", *SWITCHES),
+                help="battery threshold (paper) or fixed 15 s (code); auto: battery, fixed with --formulation authors",
             ),
             FORMULATION,
         ),
