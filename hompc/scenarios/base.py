@@ -77,6 +77,7 @@ METHOD = Option("method", "hierarchical", ("hierarchical", "weighted"), help="st
 #:   :mod:`hompc.tasks.goal`), the mid-point unicycle model, the first rate step free,
 #:   and the scenario's own details (each scenario module lists them).
 FORMULATIONS = ("paper", "authors")
+#: The option ``formulation`` of every Section V scenario, one of :data:`FORMULATIONS` (default ``paper``).
 FORMULATION = Option(
     "formulation",
     "paper",
