@@ -13,6 +13,7 @@ by ``python -m hompc bench ...`` (:mod:`hompc.bench`) and returns a pandas
 from __future__ import annotations
 
 import json
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -119,7 +120,7 @@ def plot_authors_walls(records: Sequence[dict], cases: Sequence[str] | None = No
         for xi, w in zip(x, walls):
             if w:
                 ax.annotate(f"{w['ratio']:.0f}x", (xi + off, w["hompc_wall_s"]), ha="center", va="bottom", fontsize=7)
-    ax.set_xticks(x, [lab.replace(" ", "\n", 1) for lab in labels], fontsize=7)
+    ax.set_xticks(x, [textwrap.fill(lab, 14) for lab in labels], fontsize=7)
     ax.set_yscale("log")
     ax.set_ylabel("whole closed-loop run [s]")
     ax.grid(alpha=0.3, axis="y", which="both")
