@@ -10,8 +10,10 @@ eq. (8)              :mod:`hompc.hqp.level_qp`: how one level's QP is solved (cl
 eqs. (9)-(12)        :func:`hompc.qp.level_qp_arrays`, assembled once for every caller
 eqs. (5)-(7)         :mod:`hompc.hqp.nullspace`: SVD, certified QR, block-wise first level
 eq. (13)             :mod:`hompc.hqp.held`: held rows, the drop test, the strict-priority check
-the steps            :mod:`hompc.hqp.block` (one block, 2-D arrays) and
-                     :mod:`hompc.hqp.stack` (equal independent blocks, stacked)
+the steps            :mod:`hompc.hqp.block` (one block, 2-D arrays),
+                     :mod:`hompc.hqp.stack` (equal independent blocks, stacked) and
+                     :mod:`hompc.hqp.sparse` (one large coupled block, sparse; its level
+                     QPs by independent components in :mod:`hompc.hqp.components`)
 reports              :mod:`hompc.hqp.reports`: solution, per-level reports, ``check_priority``
 weighted baseline    :mod:`hompc.hqp.weighted`: :func:`hompc.solve_weighted`
 ===================  ==================================================================

@@ -12,7 +12,7 @@ would work on dense ``n x n`` matrices. Yet such a hierarchy is sparse in two wa
   row-column graph), the same computation as one SVD of the whole matrix (the argument of
   :func:`hompc.hqp.nullspace.blockwise_first_level`).
 * **Activity.** Of the many collision rows only those of robots in contact are active. A level
-  QP (8) is solved by constraint generation (:func:`hompc.hqp.level_qp.solve_sparse_level`): the
+  QP (8) is solved by constraint generation (:func:`hompc.hqp.components.solve_sparse_level`): the
   QP of a working set of rows splits into independent components wherever no row of the set
   couples them, and each component is a small dense QP. Rows left out that the answer violates
   join the set, until none does: then the answer is the optimum of the whole level QP.
@@ -30,7 +30,7 @@ import math
 import numpy as np
 import scipy.sparse as sp
 
-from hompc.hqp import level_qp
+from hompc.hqp import components
 from hompc.hqp.block import OneBlock
 from hompc.hqp.held import as_csr, hold_scale, priority_lost, row_norms_sparse
 from hompc.hqp.level_qp import LevelAnswer
@@ -67,8 +67,8 @@ class SparseBlock(OneBlock):
         self.steps: list[tuple] = []
         self._norms = None  # ||c|| of every stacked row, when first needed
 
-    solve_level_qp = level_qp.solve_sparse_level
-    """Eq. (8): :func:`hompc.hqp.level_qp.solve_sparse_level`."""
+    solve_level_qp = components.solve_sparse_level
+    """Eq. (8): :func:`hompc.hqp.components.solve_sparse_level`."""
 
     def drop_test(self) -> np.ndarray:
         """(h,) the held rows that still touch a free variable (every held row)."""
@@ -112,7 +112,7 @@ class SparseBlock(OneBlock):
             return
         if self.factors is None:
             M = self.A if self.N is None else self.A @ self.N
-            _, self.factors = level_qp.components_closed_form(M, np.zeros(self.m), self.opts.sigma, self.opts.tau)
+            _, self.factors = components.components_closed_form(M, np.zeros(self.m), self.opts.sigma, self.opts.tau)
         V, self.rank = self.factors
         self.N = V if self.N is None else as_csr(self.N @ V)
         self.eq_held.append(self.i)

@@ -1,0 +1,445 @@
+"""Eq. (8) for one large sparse block: level QPs solved by their independent components.
+
+:func:`solve_sparse_level` is the level-QP step of :class:`hompc.hqp.sparse.SparseBlock`. It
+does what :mod:`hompc.hqp.level_qp` does for one dense block (closed form, then constraint
+generation), with every piece split into the independent components of the rows in play:
+
+* :func:`components_closed_form`: the closed form and null space of an equality level, by the
+  independent blocks of ``A_p N_{p-1}`` (a dense SVD each, equal shapes batched);
+* :func:`solve_components`: the QP of a working set of rows, by the components that no row of
+  the set couples: small ones dense (eqs. 9-12 by :func:`hompc.qp.level_qp_arrays`, quadprog),
+  large ones (robots in a jam) sparse, PIQP naming the active rows and quadprog solving with
+  them exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from hompc.backends.quadprog_backend import QuadprogBackend
+from hompc.blocks import find_blocks
+from hompc.hqp.held import hold_scale, row_norms_sparse
+from hompc.hqp.level_qp import LevelAnswer, _quadprog, full
+from hompc.qp import level_qp_arrays
+from hompc.task import Task
+
+__all__ = ["SPARSE_ROUNDS", "solve_sparse_level", "components_closed_form", "solve_components"]
+
+SPARSE_ROUNDS = 200
+"""Rounds of constraint generation in :func:`solve_sparse_level` before every row is put in."""
+
+
+def solve_sparse_level(w) -> LevelAnswer:
+    """The level QP of one large sparse block (:class:`hompc.hqp.sparse.SparseBlock` ``w``).
+
+    A level of equalities first tries the closed form by components
+    (:func:`components_closed_form`), which also gives the factors of eqs. (5)-(7); it is the
+    QP's optimum if no held row that can still move rises beyond its margin. Otherwise, and
+    for a level of inequalities, constraint generation as in :func:`relaxed`, with every round's
+    QP solved by its independent components (:func:`solve_components`). The working set starts
+    with the rows the closed form (or ``x_bar``) violates only, not with every row active at
+    ``x_bar``: a held collision row is active wherever its level needed slack, and seeding with all
+    of them would tie robots that never meet into one component. Which violated rows join
+    the working set: those that lie inside one component of the last round, if there are any;
+    only when none is left, the rows that join components (e.g. collision rows between robots
+    whose own limits already hold). Adding rows in that order keeps the components small. The
+    end is the same whatever the order, since the loop stops only when no row left out is
+    violated; a component whose rows did not change keeps its answer.
+    """
+    opts, A, b, C, d, x, N, h, k = w.opts, w.A, w.b, w.C, w.d, w.x, w.N, w.h, w.k
+    M = A if N is None else (A @ N).tocsr()
+    res = A @ x - b
+    nz = w.nz
+    tol = opts.hold_tolerance
+    bound = w.bound_all[:h]
+    scale = hold_scale(bound)
+    held_x = w.Cx_all[:h]
+    own_x = w.Cx_all[h : h + k]
+    if k == 0:
+        z, w.factors = components_closed_form(M, res, opts.sigma, opts.tau)
+        dx = z if N is None else N @ z
+        if not h:
+            return LevelAnswer(z, tol, "closed form", dx=dx)
+        Cx_new = w.C_all[:h] @ (x + dx)
+        over = Cx_new > bound + tol * scale
+        if over.any():
+            rows = np.flatnonzero(over)
+            over[rows[~w.touching(rows)]] = False
+        if not over.any():
+            return LevelAnswer(z, tol, "closed form", None, dx, Cx_new, True, scale)
+    lv = _SparseLevel(w, M, res, tol, scale)
+    if k == 0:
+        lv.add(over, np.zeros(k, dtype=bool), _labels([lv.base, M], nz))
+    lv.work_c |= own_x > d
+    for _ in range(SPARSE_ROUNDS):
+        z, labels = lv.round()
+        dx = z if N is None else N @ z
+        add_h = ~lv.work_h & lv.movable & (held_x + w.C_all[:h] @ dx > bound + tol * scale)
+        add_c = ~lv.work_c & (own_x + C @ dx > d)
+        if not (add_h.any() or add_c.any()):
+            return LevelAnswer(z, tol, ", ".join(sorted(lv.solvers)), None, dx)
+        lv.add(add_h, add_c, labels)
+    lv.work_h = lv.movable.copy()
+    lv.work_c[:] = True
+    z, _ = lv.round()
+    return LevelAnswer(z, tol, ", ".join(sorted(lv.solvers)), None)
+
+
+class _SparseLevel:
+    """The state of :func:`solve_sparse_level` on one level: products with ``N`` and the working sets."""
+
+    def __init__(self, w, M, res, tol, scale) -> None:
+        self.w, self.M, self.res, self.tol, self.scale = w, M, res, tol, scale
+        N, h = w.N, w.h
+        self.base = _pattern(N, w.nz)  # which coordinates z belong together (one robot's block of N)
+        self.HN = sp.csr_array(w.C_all[:h] if N is None else w.C_all[:h] @ N)  # held rows in z
+        self.CN = sp.csr_array(w.C if N is None else w.C @ N)  # the level's own rows in z
+        if w._norms is None:
+            w._norms = row_norms_sparse(w.C_all)
+        # held rows that still touch a free variable (the drop test, once for the level)
+        self.movable = row_norms_sparse(self.HN) > w.opts.drop_tolerance * np.maximum(w._norms[:h], 1e-300)
+        self.held_gap = w.bound_all[:h] + tol * scale - w.Cx_all[:h]
+        self.gap = w.d - w.Cx_all[h : h + w.k]
+        self.work_h = np.zeros(h, dtype=bool)
+        self.work_c = np.zeros(w.k, dtype=bool)
+        self.memo: dict = {}
+        self.solvers: set = set()
+
+    def round(self):
+        """The level QP with the working rows, by components; ``(z, component label of each coordinate)``."""
+        rows_h, rows_c = np.flatnonzero(self.work_h), np.flatnonzero(self.work_c)
+        HN, CN = self.HN[rows_h], self.CN[rows_c]
+        z, used = solve_components(
+            self.w.i,
+            self.M,
+            self.res,
+            CN,
+            self.gap[rows_c],
+            HN,
+            self.held_gap[rows_h],
+            self.w.opts,
+            self.memo,
+            (rows_c, rows_h),
+        )
+        self.solvers |= used
+        return z, _labels([self.base, self.M, CN, HN], self.M.shape[1])
+
+    def add(self, add_h, add_c, labels) -> None:
+        """Grow the working sets: violated rows inside one component first."""
+        add_h = add_h & self.movable
+        _local_first(labels, (self.HN, add_h), (self.CN, add_c))
+        self.work_h |= add_h
+        self.work_c |= add_c
+
+
+def _pattern(N, nz: int):
+    """The rows of ``N`` as a pattern in ``z`` (which coordinates share a variable of ``x``)."""
+    return sp.identity(nz, format="csr") if N is None else N
+
+
+def _labels(mats, nz: int) -> np.ndarray:
+    """Connected components of the coordinates ``z`` that some row of ``mats`` joins, (nz,)."""
+    from scipy.sparse.csgraph import connected_components
+
+    P = sp.vstack([abs(as_pattern(M)) for M in mats if M.shape[0]], format="csr") if mats else None
+    if P is None or P.nnz == 0:
+        return np.arange(nz)
+    return connected_components(P.T @ P, directed=False)[1]
+
+
+def as_pattern(M):
+    """A sparse matrix with the nonzero pattern of ``M`` (entries 1; its own index arrays, so that
+    sorting them cannot reorder ``M``'s behind its values)."""
+    M = sp.csr_array(M)
+    return sp.csr_array((np.ones(M.nnz), M.indices.copy(), M.indptr.copy()), shape=M.shape)
+
+
+def _local_first(labels: np.ndarray, *pairs) -> None:
+    """Keep only the violated rows that lie inside one component (if there are any), in place.
+
+    ``pairs`` are ``(R, add)``: rows ``R`` in ``z`` and the boolean mask of rows to add.
+    """
+    picks = []
+    for R, add in pairs:
+        rows = np.flatnonzero(add)
+        if rows.size:
+            sub = R[rows]
+            counts = np.diff(sub.indptr)
+            lab = labels[sub.indices]
+            local = np.ones(rows.size, dtype=bool)
+            has = counts > 0
+            if lab.size:
+                starts = sub.indptr[:-1][has]
+                local[has] = np.minimum.reduceat(lab, starts) == np.maximum.reduceat(lab, starts)
+            picks.append((add, rows, local))
+    if any(local.any() for _, _, local in picks):
+        for add, rows, local in picks:
+            add[rows[~local]] = False
+
+
+def _empty_rows(nz: int):
+    return sp.csr_array((0, nz)), np.zeros(0)
+
+
+def components_closed_form(M, res: np.ndarray, sigma: float, tau: float):
+    """Closed form and null space of an equality level ``min ||M z + res||^2 + sigma ||z||^2``, by blocks.
+
+    ``M`` (m, nz) is sparse; the connected components of its row-column graph are independent
+    blocks, each factored by a dense SVD (blocks of equal shape batched). Columns no row touches
+    get ``z = 0`` and stay free.
+
+    Returns:
+        ``(z, (V, rank))``: the minimiser (nz,), the sparse orthonormal basis ``V`` (nz, nz - rank) of
+        the null space of ``M`` (block diagonal up to the order of columns) and its rank (eq. 7).
+    """
+    nz = M.shape[1]
+    z = np.zeros(nz)
+    if M.shape[0] == 0 or M.nnz == 0:
+        return z, (sp.identity(nz, format="csr"), 0)
+    empty_C, empty_d = _empty_rows(nz)
+    blocks = find_blocks([Task._trusted(M, -res, empty_C, empty_d, "")])
+    if blocks is None:
+        groups = [(np.arange(nz)[None], M.toarray()[None], res[None])]
+    else:
+        groups = [(g.cols, g.levels[0][0], -g.levels[0][1]) for g in blocks.groups]
+    rows_V, cols_V, vals_V = [], [], []
+    rank = 0
+    width = 0
+    for cols, Ms, rs in groups:
+        B, m_b, n_b = Ms.shape
+        if m_b == 0:  # columns no row touches: z = 0, free
+            rows_V.append(cols.ravel())
+            cols_V.append(width + np.arange(cols.size))
+            vals_V.append(np.ones(cols.size))
+            width += cols.size
+            continue
+        U, s, Vt = np.linalg.svd(Ms, full_matrices=True)
+        q = s.shape[1]
+        coef = (s / (s * s + sigma)) * np.einsum("bmq,bm->bq", U[:, :, :q], rs)
+        z[cols] = -np.einsum("bqz,bq->bz", Vt[:, :q, :], coef)
+        ranks = np.count_nonzero(s > tau, axis=1)
+        rank += int(ranks.sum())
+        for j in range(B):
+            basis = Vt[j, ranks[j] :, :].T  # (n_b, n_b - r_j)
+            f = basis.shape[1]
+            if f == 0:
+                continue
+            rows_V.append(np.repeat(cols[j], f))
+            cols_V.append(width + np.tile(np.arange(f), n_b))
+            vals_V.append(basis.ravel())
+            width += f
+    V = (
+        sp.csr_array((np.concatenate(vals_V), (np.concatenate(rows_V), np.concatenate(cols_V))), shape=(nz, width))
+        if rows_V
+        else sp.csr_array((nz, 0))
+    )
+    return z, (V, rank)
+
+
+SPARSE_QP_MIN_COLUMNS = 48
+"""Components of a round with at least this many coordinates go to PIQP's sparse solver, smaller ones to quadprog."""
+
+SPARSE_QP_EPS = 1e-9
+"""Absolute tolerance of PIQP on a large component (enough to name its active rows; see :func:`_piqp_polished`)."""
+
+
+def solve_components(i, M, res, CN, gap, HN, held_gap, opts, memo=None, ids=None):
+    """The level QP (8) in the free coordinates ``z``, solved by its independent components.
+
+    ``min 1/2 ||M z + res||^2 + sigma/2 ||z||^2 + 1/2 ||mu||^2`` s.t. ``CN z - mu <= gap``,
+    ``mu >= 0``, ``HN z <= held_gap``. Coordinates that no row couples are separate QPs. Each
+    is eqs. (9)-(12) by :func:`hompc.qp.level_qp_arrays`: a small component (dense, components
+    of equal shape stacked) by quadprog; a large one (``SPARSE_QP_MIN_COLUMNS`` coordinates or
+    more: robots in contact, a jam) sparse, by PIQP's sparse interior point, whose active rows
+    quadprog then solves exactly (``_piqp_polished``). If the solvers refuse, the full QP
+    of that component goes through the backend with the retry ladder (:func:`full`).
+
+    ``memo`` (a dict) keeps each component's answer under its columns and the row ids ``ids =
+    (own row ids, held row ids)``: a component met again with the same rows keeps its answer.
+
+    Returns ``(z, the names of the solvers that answered)``.
+    """
+    nz = M.shape[1]
+    z = np.zeros(nz)
+    used = set()
+    labels = _labels([M, CN, HN], nz)
+    sizes = np.bincount(labels)
+    big = np.flatnonzero(sizes >= SPARSE_QP_MIN_COLUMNS)
+    if big.size:
+        is_big = np.isin(labels, big)
+        for c in big:
+            cols = np.flatnonzero(labels == c)
+            _solve_big(i, M, res, CN, gap, HN, held_gap, opts, cols, z, used, memo, ids)
+        small_cols = np.flatnonzero(~is_big)
+        if not small_cols.size:
+            return z, used
+        sub = [_rows_on(X, small_cols) for X in (M, CN, HN)]
+        (Ms, rm), (Cs_, rc), (Hs_, rh) = sub
+        res_s, gap_s, hg_s = res[rm], gap[rc], held_gap[rh]
+        ids_s = None if ids is None else (ids[0][rc], ids[1][rh])
+        zs = np.zeros(small_cols.size)
+        _solve_small(i, Ms, res_s, Cs_, gap_s, Hs_, hg_s, opts, zs, used, memo, ids_s, small_cols)
+        z[small_cols] = zs
+        return z, used
+    _solve_small(i, M, res, CN, gap, HN, held_gap, opts, z, used, memo, ids, np.arange(nz))
+    return z, used
+
+
+def _rows_on(X, cols: np.ndarray):
+    """The rows of ``X`` whose entries all lie in ``cols``, restricted to those columns: ``(X_sub, row ids)``."""
+    X = sp.csr_array(X)
+    inside = np.zeros(X.shape[1], dtype=bool)
+    inside[cols] = True
+    counts = np.diff(X.indptr)
+    bad = np.bincount(np.repeat(np.arange(X.shape[0]), counts), weights=~inside[X.indices], minlength=X.shape[0])
+    rows = np.flatnonzero((bad == 0) & (counts > 0))
+    return X[rows][:, cols], rows
+
+
+def _solve_big(i, M, res, CN, gap, HN, held_gap, opts, cols, z, used, memo, ids) -> None:
+    """One large component: its rows, eqs. (9)-(12) sparse, PIQP (or the full QP if PIQP fails)."""
+    (Mc, rm), (Cc, rc), (Hc, rh) = (_rows_on(X, cols) for X in (M, CN, HN))
+    key = None
+    if memo is not None and ids is not None:
+        key = (cols.tobytes(), ids[0][rc].tobytes(), ids[1][rh].tobytes())
+        if key in memo:
+            z[cols] = memo[key]
+            return
+    Q, p, G, rhs = level_qp_arrays(Mc, res[rm], Cc, gap[rc], Hc, held_gap[rh], opts.sigma)
+    nb = cols.size
+    xi, solver = _piqp_polished(Q, p, G, rhs), "piqp (sparse) + quadprog"
+    if xi is not None:
+        zc = xi[:nb]
+    else:
+        keep = np.ones(rh.size, bool)
+        zc, _tol, solver = full(
+            i,
+            Mc.toarray(),
+            -res[rm],
+            Cc.toarray(),
+            gap[rc],
+            np.zeros(nb),
+            np.eye(nb),
+            Hc.toarray(),
+            held_gap[rh],
+            keep,
+            opts,
+        )
+    z[cols] = zc
+    used.add(solver)
+    if key is not None:
+        memo[key] = zc
+
+
+def _piqp_polished(Q, p, G, rhs) -> np.ndarray | None:
+    """The exact optimum of a large component: PIQP finds the active rows, quadprog solves with them.
+
+    An interior point stops at a tolerance, and the regulariser ``sigma`` of eq. (9) makes the
+    optimum sensitive to it (a dual residual ``eps`` moves ``z`` by about ``eps / sigma``). So
+    PIQP's answer only names the rows that are active (or nearly); quadprog then solves the QP
+    with those rows exactly, and rows its answer violates join, as in constraint generation:
+    an answer that satisfies every row is the optimum of the whole QP. ``None`` if either fails.
+    """
+    xi = _piqp_sparse(Q, p, G, rhs)
+    if xi is None:
+        return None
+    if G.shape[0] == 0:
+        return xi
+    G = sp.csr_array(G)
+    return _polish(Q.toarray(), p, G, rhs, rhs - G @ xi <= 1e-6 * np.maximum(1.0, np.abs(rhs)))
+
+
+def _polish(Q: np.ndarray, p, G, rhs, active: np.ndarray, rounds: int = 20) -> np.ndarray | None:
+    """quadprog with the rows ``active`` of ``G xi <= rhs``, violated rows added until none is (or ``None``)."""
+    scale = np.maximum(1.0, np.abs(rhs))
+    active = active.copy()
+    for _ in range(rounds):
+        rows = np.flatnonzero(active)
+        exact = _quadprog(Q, p, G[rows].toarray(), rhs[rows])
+        if exact is None or not np.isfinite(exact).all():
+            return None
+        over = ~active & (G @ exact > rhs + 1e-12 * scale)
+        if not over.any():
+            return exact
+        active |= over
+    return None
+
+
+def _piqp_sparse(Q, p, G, rhs) -> np.ndarray | None:
+    """PIQP sparse on ``min 1/2 xi^T Q xi + p^T xi`` s.t. ``G xi <= rhs``; ``None`` unless solved and feasible."""
+    import piqp
+
+    solver = piqp.SparseSolver()
+    st = solver.settings
+    st.verbose = False
+    st.eps_abs, st.eps_rel = SPARSE_QP_EPS, 0.0
+    st.eps_duality_gap_abs, st.eps_duality_gap_rel = SPARSE_QP_EPS, 0.0
+    m = G.shape[0]
+    solver.setup(
+        sp.csc_matrix(Q),
+        p,
+        None,
+        None,
+        sp.csc_matrix(G) if m else None,
+        np.full(m, -np.inf) if m else None,
+        rhs if m else None,
+    )
+    if solver.solve() != piqp.PIQP_SOLVED:
+        return None
+    xi = np.array(solver.result.x)
+    if not np.isfinite(xi).all() or (m and np.max(G @ xi - rhs) > 1e-9 * max(1.0, float(np.max(np.abs(rhs))))):
+        return None
+    return xi
+
+
+def _solve_small(i, M, res, CN, gap, HN, held_gap, opts, z, used, memo, ids, col_ids) -> None:
+    """Small components: gathered dense and stacked by shape (:func:`hompc.blocks.find_blocks`), quadprog each."""
+    nz = M.shape[1]
+    tasks = [
+        Task._trusted(sp.csr_array(M), -res, sp.csr_array(CN), gap, "level"),
+        Task._trusted(sp.csr_array((0, nz)), np.zeros(0), sp.csr_array(HN), held_gap, "held"),
+    ]
+    blocks = find_blocks(tasks)
+    if blocks is None:
+        dense = [(t.A.toarray()[None], t.b[None], t.C.toarray()[None], t.d[None]) for t in tasks]
+        groups = [(np.arange(nz)[None], dense, None)]
+    else:
+        groups = [(g.cols, g.levels, g.rows) for g in blocks.groups]
+    for cols, (own, held), rows in groups:
+        As, bs, Cs, ds = own
+        Hs, hs = held[2], held[3]
+        B, nb = cols.shape
+        k = Cs.shape[1]
+        if As.shape[1] == 0 and k == 0 and Hs.shape[1] == 0:
+            continue  # no row touches these columns: z = 0 is their optimum
+        keys = [None] * B
+        if memo is not None and ids is not None:
+            own_ids, held_ids = ids
+            if rows is None:
+                rows = [None, np.arange(own_ids.size)[None], None, np.arange(held_ids.size)[None]]
+            keys = [
+                (col_ids[cols[j]].tobytes(), own_ids[rows[1][j]].tobytes(), held_ids[rows[3][j]].tobytes())
+                for j in range(B)
+            ]
+        todo = [j for j in range(B) if keys[j] is None or keys[j] not in memo]
+        for j in range(B):
+            if j not in todo:
+                z[cols[j]] = memo[keys[j]]
+        if not todo:
+            continue
+        Q, p, G, rhs = level_qp_arrays(As, -bs, Cs, ds, Hs, hs, opts.sigma)
+        Q = 0.5 * (Q + np.swapaxes(Q, 1, 2))
+        for j in todo:
+            xi = _quadprog(Q[j], p[j], G[j], rhs[j]) if type(opts.be) is QuadprogBackend else None
+            if xi is not None and np.isfinite(xi).all():
+                zj, solver = xi[:nb], "quadprog"
+            else:
+                keep = np.ones(hs.shape[1], bool)
+                zj, _tol, solver = full(
+                    i, As[j], bs[j], Cs[j], ds[j], np.zeros(nb), np.eye(nb), Hs[j], hs[j], keep, opts
+                )
+            z[cols[j]] = zj
+            used.add(solver)
+            if keys[j] is not None:
+                memo[keys[j]] = zj
