@@ -36,7 +36,7 @@ def solve_sparse_level(w) -> LevelAnswer:
     A level of equalities first tries the closed form by components
     (:func:`components_closed_form`), which also gives the factors of eqs. (5)-(7); it is the
     QP's optimum if no held row that can still move rises beyond its margin. Otherwise, and
-    for a level of inequalities, constraint generation as in :func:`relaxed`, with every round's
+    for a level of inequalities, constraint generation as in :func:`hompc.hqp.level_qp.relaxed`, with every round's
     QP solved by its independent components (:func:`solve_components`). The working set starts
     with the rows the closed form (or ``x_bar``) violates only, not with every row active at
     ``x_bar``: a held collision row is active wherever its level needed slack, and seeding with all
@@ -253,7 +253,7 @@ def solve_components(i, M, res, CN, gap, HN, held_gap, opts, memo=None, ids=None
     of equal shape stacked) by quadprog; a large one (``SPARSE_QP_MIN_COLUMNS`` coordinates or
     more: robots in contact, a jam) sparse, by PIQP's sparse interior point, whose active rows
     quadprog then solves exactly (``_piqp_polished``). If the solvers refuse, the full QP
-    of that component goes through the backend with the retry ladder (:func:`full`).
+    of that component goes through the backend with the retry ladder (:func:`hompc.hqp.level_qp.full`).
 
     ``memo`` (a dict) keeps each component's answer under its columns and the row ids ``ids =
     (own row ids, held row ids)``: a component met again with the same rows keeps its answer.
