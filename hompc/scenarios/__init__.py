@@ -7,6 +7,7 @@ name                    section    options
 ``multiple-tasks``      V-A2       method, kappa, sigma
 ``coverage-charging``   V-B1       method, fleet (``6u``, ``4u2o``), switch
 ``formation-centroid``  V-B2       method, order (``formation-first``, ``centroid-first``)
+``circle-swap``         beyond     method, robots, fleet (``omni``, ``mixed``), seed, kappa
 ======================  =========  ==============================================
 
 ``run(name, **options)`` returns a :class:`~hompc.scenarios.base.ScenarioResult`.
@@ -45,7 +46,7 @@ def run(name: str, **options) -> ScenarioResult:
 def _load() -> None:
     import importlib
 
-    for module in ("conflicting_goals", "multiple_tasks", "coverage_charging", "formation_centroid"):
+    for module in ("conflicting_goals", "multiple_tasks", "coverage_charging", "formation_centroid", "circle_swap"):
         try:
             importlib.import_module(f"hompc.scenarios.{module}")
         except ModuleNotFoundError as exc:

@@ -1,0 +1,478 @@
+"""Beyond the paper: an antipodal circle swap, a coupled fleet that must avoid itself.
+
+``N`` robots start evenly spaced on a circle of radius ``R = max(3, 0.25 N)`` m centred at
+the origin, each angle moved by a seeded jitter of at most 2 degrees (uniform in
+``[-2, 2]`` degrees, ``default_rng(seed)``) so that the symmetry is not exact. The goal of
+each robot is its antipode, minus its start: every straight path crosses the centre.
+Fleets: ``omni`` (all omnidirectional) or ``mixed`` (robot ``i`` a unicycle for even ``i``,
+omnidirectional for odd ``i``; a unicycle starts facing its goal and plans with the
+mid-point model). MPC at 20 Hz (``dt = 0.05`` s, Fig. 7's rate), ``n_c = 4``, plant as in
+the other scenarios (10 Euler sub-steps of the continuous model); the rate limits also tie
+the first planned input to the last applied one. Default duration
+``2 R / (2 m/s) + 10 s``.
+
+Priorities, highest first (``method="hierarchical"``)::
+
+    dynamics > input limits > input-rate limits            (the model levels)
+    > terminal rest                                         (remedy 1: safety)
+    > collision avoidance, every pair, every step 1..n_c    (d_s = 0.5 m)
+    > goal of robot 0 > goal of robot 1 > ... > goal of robot N-1   (remedy 2: no deadlock)
+    > goal heading (unicycles only)                         (remedy 3: a stopped unicycle turns)
+    > input minimisation
+
+The issue's hierarchy is the model levels, collision avoidance, one goal level for all
+robots (the goal on every horizon step) and input minimisation. Measured on this swap it
+fails in two ways; the three remedies below fix both, each inside the hierarchy.
+
+**Remedy 1, terminal rest: the collision level stays feasible.** With ``|v| <= 5`` m/s
+and rate limits of 0.95 per step a robot needs six steps to brake from full speed, more
+than the horizon of four. A plan then runs full speed into a crowd that it sees only
+0.2 s ahead; the collision level becomes infeasible (its slack is positive) and the plant
+comes closer than ``d_s`` (0.31 m at N = 10 omni). The level
+:class:`~hompc.tasks.motion.TerminalRest`, above collision avoidance, makes every plan end
+at rest: the inputs that move each robot are zero at the last horizon step. That is
+recursive feasibility. If step ``t``'s plan is collision-free and ends at rest, step
+``t + 1``'s nominal (the plan shifted by one step, the last input repeated) stays at rest
+after the plan's last point. For an omnidirectional robot the plant is the model, so that
+nominal is exactly the old plan's path, collision-free. It satisfies the linearised rows
+with ``x~ = 0``: the Taylor form is exact at the nominal. It also satisfies every level
+above (rates and limits were satisfied by the old plan, and the repeated rest input has
+zero rate). So the collision level is feasible again, step after step, from any start at
+rest that is feasible. Terminal rest itself is feasible from rest and stays so, for the
+same reason. It must sit above collision avoidance, not below: below it could not
+restrict the plans that collision avoidance accepts. Its price is speed. A plan that stops
+within four steps starts at most ``3 x 0.95 = 2.85`` m/s per axis.
+
+**Unicycles: a margin for the model error.** A unicycle's plan is the linearised
+prediction of its mid-point model, and the plant is the continuous model. The first
+planned position and the plant's differ by at most ``e_u``. The bound
+:func:`position_error_bound`, 5.2 mm with the default limits, has two parts: the
+second-order terms of the linearisation, for input changes that the rate limits bound;
+and the mid-point model against 10 Euler sub-steps. A pair's rows therefore ask for
+``d_s + e_i + e_j``, with ``e = 0`` for an omnidirectional robot (its model is exact). The
+plant then keeps ``d_s`` wherever the plan's first step keeps its rows.
+
+**Remedy 2, robot-ordered goals: no deadlock.** With one shared goal level the robots of a
+symmetric swap meet in the centre; each one's way is blocked by the others and the
+least-squares goal has nowhere to go. This happened with the mixed fleet (N = 10: no robot
+reached its goal in 30 s). Strict priorities between robots break it, and only a hierarchy
+offers them. Robot 0's goal is solved first, with every other robot free to make room
+(collision avoidance above still binds all of them). Robot 1 then gets the best it can
+without worsening robot 0, and so on down the order. At every step robot 0 has an
+unobstructed best move, then robot 1 within what is left, and so on: a symmetric standoff
+cannot form. ``goal_order="shared"`` gives the single goal level for comparison.
+
+**Remedy 3, goal heading for unicycles.** While a unicycle is at rest its position does not
+depend, to first order, on ``omega``. The goal level therefore cannot see that turning
+would help it, and a unicycle that stopped facing the wrong way stays stopped.
+:class:`~hompc.tasks.motion.GoalHeading`, just above input minimisation, turns it towards
+its goal. It uses only what the goal levels leave free (``omega`` of a robot at rest, the
+last step's ``omega``), so it never costs the goals anything.
+
+Weighted baseline (``method="weighted"``): the same tasks with one goal task for all robots
+in one QP. The model levels are hard; the task at position ``p`` of (terminal rest,
+collision avoidance, goal, goal heading, input minimisation) weighs ``kappa^-p``, squared
+in the cost.
+
+KPIs, from the plant at every control step (0.05 s): ``min_inter_robot_distance_m`` (the
+start included), ``goals_reached`` (robots within 0.1 m of their goal at the end),
+``time_all_goals_s`` (first sample at which every robot is within 0.1 m of its goal,
+``None`` if never), ``max_final_goal_error_m``, and the largest slack of the collision
+level (``max_collision_slack``, the norm of its rows' violation). ``timing`` adds to the
+other scenarios' keys the whole MPC step over every step of the run, from measured state to
+applied input: ``step_median_ms``, ``step_p95_ms``, ``step_max_ms``, ``rtf_median``,
+``rtf_p95``, ``rtf_max`` (step time / dt), and ``peak_rss_mb`` (peak resident memory of the
+process).
+
+Bad input has a defined behaviour. Starts closer than ``d_s``, or on top of each other,
+make the collision level infeasible at first; its slack is in the report
+(``max_collision_slack``, the ``collision_slack`` signal), the run goes on, and the
+robots separate. Coincident robots have no direction to separate in: their rows read
+``0 <= ||delta||^2 - d_s^2 < 0``. The robot-ordered goals give one, since the higher robot
+moves first. A goal inside another robot's keep-out disc leaves the lower-priority robot
+as close as collision avoidance lets it. ``N = 1`` has no pair, and its distance KPI is
+``None``. An unknown fleet, ``N < 1`` or a malformed override is a ``TaskError`` naming the
+option and the choices.
+"""
+
+from __future__ import annotations
+
+import math
+import resource
+from dataclasses import dataclass
+
+import numpy as np
+
+from hompc.errors import TaskError
+from hompc.models import Omnidirectional, RobotModel, Unicycle
+from hompc.mpc import HOMPC, TaskLevel
+from hompc.scenarios import register
+from hompc.scenarios.base import METHOD, Option, Scenario, ScenarioResult
+from hompc.sim import SimulationResult, simulate
+from hompc.tasks import CollisionAvoidance, Goal, InputMinimisation
+from hompc.tasks.motion import GoalHeading, TerminalRest
+
+__all__ = [
+    "Parameters",
+    "FLEETS",
+    "GOAL_ORDERS",
+    "radius",
+    "start_positions",
+    "make_fleet",
+    "initial_states",
+    "position_error_bound",
+    "collision_tasks",
+    "build",
+    "kpis",
+    "SwapResult",
+    "run",
+    "SCENARIO",
+]
+
+#: The fleets: robot ``i``'s type.
+FLEETS = ("omni", "mixed")
+#: One goal level per robot in robot order, or one goal level for all.
+GOAL_ORDERS = ("robot-ordered", "shared")
+
+
+@dataclass(frozen=True)
+class Parameters:
+    """The circle swap (beyond the paper; the values are ours).
+
+    Attributes:
+        n_robots: ``N``, at least 1.
+        fleet: ``"omni"`` or ``"mixed"`` (even robots unicycles).
+        seed: seed of the angular jitter.
+        jitter_deg: the jitter is uniform in ``[-jitter_deg, jitter_deg]`` degrees.
+        radius_m: circle radius; ``None`` gives ``max(3, 0.25 N)``.
+        starts: override of the start positions, ``N`` pairs ``(x, y)`` [m] (bad-input tests).
+        goals: override of the goals, ``N`` pairs [m]; default the antipodes of the starts.
+        safety_distance_m: ``d_s`` of collision avoidance.
+        terminal_rest: remedy 1 (a level above collision avoidance).
+        goal_order: ``"robot-ordered"`` (remedy 2) or ``"shared"``.
+        goal_heading: remedy 3 (unicycles only; no level without unicycles).
+        heading_clearance_m: a neighbour closer than ``d_s`` plus this blocks the directions
+            towards it for the heading level.
+        model_error_margin: widen the pairs with unicycles by :func:`position_error_bound`.
+        speed_limit_mps: a tighter speed bound in every robot's input limits (``|v|``, and
+            ``|vx|``, ``|vy|`` of an omnidirectional robot); ``None`` keeps the models' 5 m/s.
+            A variant measured against terminal rest, off by default.
+        duration_s: ``None`` gives ``2 R / cruise_speed_mps + settle_s``.
+        reach_tolerance_m: a robot within this distance of its goal has reached it.
+    """
+
+    n_robots: int = 20
+    fleet: str = "omni"
+    seed: int = 0
+    jitter_deg: float = 2.0
+    radius_m: float | None = None
+    starts: tuple | None = None
+    goals: tuple | None = None
+    safety_distance_m: float = 0.5
+    terminal_rest: bool = True
+    goal_order: str = "robot-ordered"
+    goal_heading: bool = True
+    heading_clearance_m: float = 0.1
+    model_error_margin: bool = True
+    speed_limit_mps: float | None = None
+    dt_s: float = 0.05
+    horizon: int = 4
+    substeps: int = 10
+    tie_first_rate: bool = True
+    linearisation: str = "taylor"
+    duration_s: float | None = None
+    cruise_speed_mps: float = 2.0
+    settle_s: float = 10.0
+    reach_tolerance_m: float = 0.1
+    sigma: float = 1e-6
+
+    def __post_init__(self) -> None:
+        n = self.n_robots
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise TaskError(f"scenario 'circle-swap': robots must be an integer >= 1, got {n!r}")
+        if self.fleet not in FLEETS:
+            raise TaskError(f"scenario 'circle-swap': fleet {self.fleet!r} is not one of {', '.join(FLEETS)}")
+        if self.goal_order not in GOAL_ORDERS:
+            raise TaskError(
+                f"scenario 'circle-swap': goal_order {self.goal_order!r} is not one of {', '.join(GOAL_ORDERS)}"
+            )
+        for name in ("starts", "goals"):
+            value = getattr(self, name)
+            if value is not None:
+                arr = np.asarray(value, dtype=float)
+                if arr.shape != (n, 2) or not np.all(np.isfinite(arr)):
+                    raise TaskError(
+                        f"scenario 'circle-swap': {name} must be {n} finite (x, y) pairs, one per robot; "
+                        f"got shape {arr.shape}"
+                    )
+        if self.duration_s is not None and not (math.isfinite(self.duration_s) and self.duration_s > 0):
+            raise TaskError(f"scenario 'circle-swap': duration must be positive, got {self.duration_s!r}")
+
+    @property
+    def radius(self) -> float:
+        """``R`` [m]."""
+        return radius(self.n_robots) if self.radius_m is None else float(self.radius_m)
+
+    @property
+    def duration(self) -> float:
+        """The simulated time [s]."""
+        if self.duration_s is not None:
+            return float(self.duration_s)
+        return 2.0 * self.radius / self.cruise_speed_mps + self.settle_s
+
+
+def radius(n_robots: int) -> float:
+    """``R = max(3, 0.25 N)`` [m]: neighbours on the circle at least ``2 pi R / N >= 1.57`` m apart."""
+    return max(3.0, 0.25 * n_robots)
+
+
+def start_positions(p: Parameters) -> np.ndarray:
+    """(N, 2) starts: angle ``2 pi i / N`` plus the seeded jitter, on the circle of radius ``R``."""
+    if p.starts is not None:
+        return np.asarray(p.starts, dtype=float).copy()
+    rng = np.random.default_rng(p.seed)
+    jitter = np.deg2rad(rng.uniform(-p.jitter_deg, p.jitter_deg, p.n_robots))
+    angle = 2.0 * np.pi * np.arange(p.n_robots) / p.n_robots + jitter
+    return p.radius * np.column_stack([np.cos(angle), np.sin(angle)])
+
+
+def goal_positions(p: Parameters) -> np.ndarray:
+    """(N, 2) goals: the antipodes of the starts, unless overridden."""
+    if p.goals is not None:
+        return np.asarray(p.goals, dtype=float).copy()
+    return -start_positions(p)
+
+
+def make_fleet(p: Parameters) -> list[RobotModel]:
+    """The robot models: all omnidirectional, or (``mixed``) unicycles (mid-point model) at even indices."""
+    v = p.speed_limit_mps
+
+    def omni() -> Omnidirectional:
+        return Omnidirectional() if v is None else Omnidirectional(input_min=(-v, -v), input_max=(v, v))
+
+    def unicycle() -> Unicycle:
+        if v is None:
+            return Unicycle(discretisation="midpoint")
+        return Unicycle(discretisation="midpoint", input_min=(-v, -1.0), input_max=(v, 1.0))
+
+    if p.fleet == "omni":
+        return [omni() for _ in range(p.n_robots)]
+    return [unicycle() if i % 2 == 0 else omni() for i in range(p.n_robots)]
+
+
+def initial_states(p: Parameters, fleet: list[RobotModel] | None = None) -> list[np.ndarray]:
+    """Start states: the positions, and for a unicycle the heading towards its goal (0 if on it)."""
+    fleet = make_fleet(p) if fleet is None else fleet
+    starts, goals = start_positions(p), goal_positions(p)
+    out = []
+    for model, s, g in zip(fleet, starts, goals):
+        if "theta" in model.state_names:
+            d = g - s
+            out.append(np.r_[s, math.atan2(d[1], d[0]) if np.any(d) else 0.0])
+        else:
+            out.append(s.copy())
+    return out
+
+
+def position_error_bound(model: RobotModel, dt: float, substeps: int = 10, tie_first_rate: bool = True) -> float:
+    """Bound on ``||plant position - planned position||`` after one control step [m].
+
+    * Omnidirectional: 0. The model ``s+ = s + dt u`` is linear and the plant integrates
+      ``f = u`` exactly.
+    * Unicycle with the mid-point model ``p+ = p + dt v e(theta + dt omega / 2)``, with
+      ``e(phi) = (cos phi, sin phi)``. The planned first position is that model
+      linearised at the nominal ``(v_bar, omega_bar)``. Its error for input changes
+      ``(dv, domega)`` is at most ``dt (|v_bar| dphi^2 / 2 + |dv| dphi)``, with
+      ``dphi = dt |domega| / 2``. With the first step tied to the last applied input
+      (and the nominal one rate step away from it), ``|dv| <= 2 dv_max`` and
+      ``|domega| <= 2 domega_max``; both are also at most the width of the input range.
+      The plant's ``n`` Euler sub-steps differ from the mid-point step by at most
+      ``|v| |omega| dt^2 / (2 n) + |v| omega^2 dt^3 / 8``.
+
+    Raises:
+        TaskError: a model other than these two, or a unicycle with the Euler model.
+    """
+    if isinstance(model, Omnidirectional):
+        return 0.0
+    if not isinstance(model, Unicycle) or model.discretisation != "midpoint":
+        raise TaskError(
+            f"position_error_bound: no bound for {model!r}; known: Omnidirectional, Unicycle(discretisation='midpoint')"
+        )
+    v_max = float(max(abs(model.input_min[0]), abs(model.input_max[0])))
+    w_max = float(max(abs(model.input_min[1]), abs(model.input_max[1])))
+    width_v = float(model.input_max[0] - model.input_min[0])
+    width_w = float(model.input_max[1] - model.input_min[1])
+    rate_v = float(max(abs(model.rate_min[0]), abs(model.rate_max[0])))
+    rate_w = float(max(abs(model.rate_min[1]), abs(model.rate_max[1])))
+    dv = min(2.0 * rate_v, width_v) if tie_first_rate else width_v
+    dw = min(2.0 * rate_w, width_w) if tie_first_rate else width_w
+    dphi = 0.5 * dt * dw
+    linearisation = dt * (v_max * dphi**2 / 2.0 + dv * dphi)
+    plant = v_max * w_max * dt**2 / (2.0 * substeps) + v_max * w_max**2 * dt**3 / 8.0
+    return linearisation + plant
+
+
+def collision_tasks(fleet: list[RobotModel], p: Parameters) -> tuple[CollisionAvoidance, ...]:
+    """Collision avoidance for every pair, as one task per distinct pair distance.
+
+    Pair ``(i, j)`` keeps ``d_s + e_i + e_j`` with ``e`` from :func:`position_error_bound`
+    (``e = 0`` everywhere without ``model_error_margin``). The omni fleet has one task.
+    """
+    n = len(fleet)
+    if n < 2:
+        return (CollisionAvoidance(p.safety_distance_m, pairs=np.zeros((0, 2), dtype=int)),)
+    if p.model_error_margin:
+        e = np.array([position_error_bound(m, p.dt_s, p.substeps, p.tie_first_rate) for m in fleet])
+    else:
+        e = np.zeros(n)
+    i, j = np.triu_indices(n, k=1)
+    need = np.round(p.safety_distance_m + e[i] + e[j], 12)
+    tasks = []
+    for value in np.unique(need):
+        at = need == value
+        name = "collision avoidance" if value == p.safety_distance_m else f"collision avoidance {value * 1e3:.1f} mm"
+        tasks.append(
+            CollisionAvoidance(
+                float(value), pairs=np.stack([i[at], j[at]], axis=1), linearisation=p.linearisation, name=name
+            )
+        )
+    return tuple(tasks)
+
+
+def build(method: str, kappa: float, p: Parameters) -> tuple[HOMPC, dict]:
+    """The controller and its tasks by role (``rest``, ``collision``, ``goals``, ``heading``, ``inputs``)."""
+    fleet = make_fleet(p)
+    goals = goal_positions(p)
+    collision = collision_tasks(fleet, p)
+    has_unicycle = any("theta" in m.state_names for m in fleet)
+    tasks: dict = {
+        "rest": TerminalRest() if p.terminal_rest else None,
+        "collision": collision,
+        "heading": (
+            GoalHeading(goals, blocking_distance=p.safety_distance_m + p.heading_clearance_m)
+            if p.goal_heading and has_unicycle
+            else None
+        ),
+        "inputs": InputMinimisation(),
+    }
+    if method == "hierarchical" and p.goal_order == "robot-ordered":
+        tasks["goals"] = tuple(Goal(goals[i], robots=[i], name=f"goal {i}") for i in range(p.n_robots))
+    else:
+        tasks["goals"] = (Goal(goals, name="goal"),)
+    levels: list[TaskLevel] = []
+    if tasks["rest"] is not None:
+        levels.append(TaskLevel((tasks["rest"],)))
+    levels.append(TaskLevel(collision, name="collision avoidance"))
+    levels += [TaskLevel((g,)) for g in tasks["goals"]]
+    if tasks["heading"] is not None:
+        levels.append(TaskLevel((tasks["heading"],)))
+    levels.append(TaskLevel((tasks["inputs"],)))
+    if method == "weighted":
+        levels = [
+            TaskLevel(lev.tasks, lev.weights, weight=kappa**-rank, name=lev.name) for rank, lev in enumerate(levels)
+        ]
+    mpc = HOMPC(
+        fleet,
+        levels,
+        horizon=p.horizon,
+        dt=p.dt_s,
+        mode=method,
+        tie_first_rate=p.tie_first_rate,
+        sigma=p.sigma,
+    )
+    return mpc, tasks
+
+
+def collision_slack(sim: SimulationResult) -> np.ndarray:
+    """(T,) the collision level's inequality violation (norm of its rows' slack) at each step."""
+    return sim.level_series("collision avoidance")[1]
+
+
+def kpis(sim: SimulationResult, p: Parameters) -> dict:
+    """The KPIs of the swap (see the module docstring)."""
+    goals = goal_positions(p)
+    error = np.linalg.norm(sim.positions - goals[None], axis=-1)  # (T+1, N)
+    inside = np.all(error <= p.reach_tolerance_m, axis=1)
+    first = np.flatnonzero(inside)
+    out = {
+        "min_inter_robot_distance_m": None,
+        "initial_min_inter_robot_distance_m": None,
+        "goals_reached": int(np.count_nonzero(error[-1] <= p.reach_tolerance_m)),
+        "robots": int(p.n_robots),
+        "time_all_goals_s": float(sim.times[first[0]]) if first.size else None,
+        "max_final_goal_error_m": float(error[-1].max()),
+    }
+    if p.n_robots > 1:
+        _, D = sim.pair_distances()
+        out["min_inter_robot_distance_m"] = float(D.min())
+        out["initial_min_inter_robot_distance_m"] = float(D[0].min())
+    slack = collision_slack(sim)
+    out["max_collision_slack"] = float(np.nanmax(slack)) if slack.size else 0.0
+    out["steps_with_collision_slack"] = int(np.count_nonzero(slack > 1e-6))
+    return out
+
+
+class SwapResult(ScenarioResult):
+    """A :class:`~hompc.scenarios.base.ScenarioResult` whose ``timing`` has the step percentiles and RTF."""
+
+    @property
+    def timing(self) -> dict:
+        """The base timing plus the whole step over every step of the run (see the module docstring)."""
+        out = dict(super().timing)
+        step = np.asarray(self.sim.step_time, dtype=float)
+        dt = float(self.sim.dt)
+        ms = {"median": np.median(step), "p95": np.percentile(step, 95), "max": np.max(step)}
+        for key, value in ms.items():
+            out[f"step_{key}_ms"] = 1e3 * float(value)
+        for key, value in ms.items():
+            out[f"rtf_{key}"] = float(value) / dt
+        out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+        return out
+
+    def summary(self) -> str:
+        t = self.timing
+        return (
+            super().summary() + f"\n  step: median {t['step_median_ms']:.2f} ms, p95 {t['step_p95_ms']:.2f} ms, max "
+            f"{t['step_max_ms']:.2f} ms; RTF median {t['rtf_median']:.3g}, p95 {t['rtf_p95']:.3g}, max "
+            f"{t['rtf_max']:.3g}; peak RSS {t['peak_rss_mb']:.0f} MB"
+        )
+
+
+def run(method: str = "hierarchical", kappa: float = 10.0, progress: bool = False, **overrides) -> SwapResult:
+    """Run the swap; ``overrides`` replace fields of :class:`Parameters` (``n_robots=10``, ``fleet="mixed"``, ...)."""
+    p = Parameters(**overrides)
+    mpc, tasks = build(method, kappa, p)
+    sim = simulate(mpc, initial_states(p, list(mpc.fleet)), p.duration, substeps=p.substeps, progress=progress)
+    sim.signals["collision_slack"] = collision_slack(sim)
+    options = {
+        "method": method,
+        "robots": p.n_robots,
+        "fleet": p.fleet,
+        "seed": p.seed,
+        "kappa": kappa if method == "weighted" else None,
+    }
+    extras = {
+        "starts": start_positions(p),
+        "goals": goal_positions(p),
+        "radius_m": p.radius,
+        "levels": [lev.name for lev in mpc.all_levels],
+        "pair_distances_m": {t.name: t.distance for t in tasks["collision"]},
+    }
+    return SwapResult("circle-swap", options, p, sim, kpis(sim, p), extras)
+
+
+SCENARIO = register(
+    Scenario(
+        name="circle-swap",
+        section="beyond",
+        summary="beyond the paper: N robots swap to their antipodes on a circle, all pairs avoid each other",
+        options=(
+            METHOD,
+            Option("robots", 20, kind=int, help="number of robots N >= 1; circle radius max(3, 0.25 N) m"),
+            Option("fleet", "omni", FLEETS, help="all omnidirectional, or unicycles and omni alternating"),
+            Option("seed", 0, kind=int, help="seed of the angular jitter (at most 2 degrees)"),
+            Option("kappa", 10.0, kind=float, help="weighted mode: the task at position p weighs kappa^-p"),
+        ),
+        runner=lambda method, robots, fleet, seed, kappa: run(method, kappa, n_robots=robots, fleet=fleet, seed=seed),
+    )
+)
