@@ -317,10 +317,16 @@ def collision_tasks(fleet: list[RobotModel], p: Parameters) -> tuple[CollisionAv
 
     Pair ``(i, j)`` keeps ``d_s + e_i + e_j`` with ``e`` from :func:`position_error_bound`
     (``e = 0`` everywhere without ``model_error_margin``). The omni fleet has one task.
+
+    With terminal rest the rows cover the states ``1..n_c - 1``: the last state equals the one
+    before it (its moving inputs are zero), so its rows would repeat those of step ``n_c - 1``
+    exactly. Repeated active rows are degenerate: quadprog's active set can cycle on them
+    (one level QP of the mixed swap took 17 million iterations, 60 s).
     """
     n = len(fleet)
+    steps = list(range(1, p.horizon)) if p.terminal_rest and p.horizon > 1 else None
     if n < 2:
-        return (CollisionAvoidance(p.safety_distance_m, pairs=np.zeros((0, 2), dtype=int)),)
+        return (CollisionAvoidance(p.safety_distance_m, pairs=np.zeros((0, 2), dtype=int), steps=steps),)
     if p.model_error_margin:
         e = np.array([position_error_bound(m, p.dt_s, p.substeps, p.tie_first_rate) for m in fleet])
     else:
@@ -333,7 +339,11 @@ def collision_tasks(fleet: list[RobotModel], p: Parameters) -> tuple[CollisionAv
         name = "collision avoidance" if value == p.safety_distance_m else f"collision avoidance {value * 1e3:.1f} mm"
         tasks.append(
             CollisionAvoidance(
-                float(value), pairs=np.stack([i[at], j[at]], axis=1), linearisation=p.linearisation, name=name
+                float(value),
+                pairs=np.stack([i[at], j[at]], axis=1),
+                linearisation=p.linearisation,
+                steps=steps,
+                name=name,
             )
         )
     return tuple(tasks)

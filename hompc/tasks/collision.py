@@ -32,9 +32,14 @@ from hompc.linearisation import LinearisationPoint
 from hompc.task import Task
 from hompc.tasks.base import FleetTask, Scatter, Selection, all_pairs, cached, resolve_pairs, rows_task
 
-__all__ = ["ObstacleAvoidance", "CollisionAvoidance", "LINEARISATIONS"]
+__all__ = ["ObstacleAvoidance", "CollisionAvoidance", "LINEARISATIONS", "COINCIDENT_M"]
 
 LINEARISATIONS = ("taylor", "paper")
+
+#: Robot pairs whose nominal positions are closer than this [m] count as coincident.
+COINCIDENT_M = 1e-9
+#: Coincident pair ``p`` separates along the angle ``p * GOLDEN_ANGLE`` [rad].
+GOLDEN_ANGLE = np.pi * (3.0 - np.sqrt(5.0))
 
 
 def _alpha(form: str, name: str) -> float:
@@ -142,6 +147,10 @@ class CollisionAvoidance(FleetTask):
         linearisation: ``"taylor"`` (safe side, default) or ``"paper"``.
         robots, steps, name: see :class:`~hompc.tasks.base.FleetTask`.
 
+    A pair whose nominal positions coincide (closer than :data:`COINCIDENT_M`) has no
+    gradient; its rows at those steps are ``u^T (delta_bar + r~) >= d_s`` with a fixed
+    direction ``u`` per pair (see :meth:`_separate`), so the level separates it.
+
     Shapes: ``C`` in R^{(P q) x n}, ``d`` in R^{P q}; rows ordered pair, step.
     """
 
@@ -187,9 +196,29 @@ class CollisionAvoidance(FleetTask):
             return Task._rows(self.name, lay.n)
         pattern, index_i, index_j = plan
         delta = point.positions[index_i] - point.positions[index_j]  # (P, q, 2)
+        sq = np.sum(delta**2, axis=-1)
+        d = sq - self.distance**2
+        coincident = sq < COINCIDENT_M**2
+        if np.any(coincident):
+            delta, d = self._separate(delta, d, coincident)
         C = pattern(np.concatenate([(-self.alpha * delta).ravel(), (self.alpha * delta).ravel()]))
-        d = (np.sum(delta**2, axis=-1) - self.distance**2).ravel()
-        return rows_task(self.name, lay.n, C=C, d=d)
+        return rows_task(self.name, lay.n, C=C, d=d.ravel())
+
+    def _separate(self, delta: np.ndarray, d: np.ndarray, coincident: np.ndarray):
+        """Rows for coincident pairs, which have no gradient: ``u^T (delta_bar + r~) >= d_s``.
+
+        ``||delta|| >= u^T delta`` for a unit ``u``, so the row is safe-side. Pair ``p``
+        (in row order) gets ``u`` at the angle ``p`` times the golden angle, fixed over the
+        steps. Written as ``-alpha d_s u^T r~ <= alpha d_s (u^T delta_bar - d_s)``.
+        """
+        p = np.nonzero(coincident)[0]
+        angle = p * GOLDEN_ANGLE
+        u = np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+        along = np.sum(u * delta[coincident], axis=-1)  # u^T delta_bar, below COINCIDENT_M
+        delta, d = delta.copy(), d.copy()
+        delta[coincident] = self.distance * u
+        d[coincident] = self.alpha * self.distance * (along - self.distance)
+        return delta, d
 
     def _structure(self, lay):
         """Scatter pattern of the rows (pair, step) and the indices of the two robots' positions."""
