@@ -20,7 +20,7 @@ from hompc.scenarios.circle_swap import (
     run,
     start_positions,
 )
-from hompc.tasks import CollisionAvoidance
+from hompc.tasks import CollisionAvoidance, Goal
 from hompc.tasks.motion import GoalHeading, TerminalRest, moving_inputs, open_direction
 
 SAFETY = 0.5
@@ -237,3 +237,12 @@ def test_motion_tasks_select_what_moves_and_what_turns():
     assert heading.select_robots(tuple(fleet)).tolist() == [0]
     with pytest.raises(TaskError, match="no heading state"):
         HOMPC(fleet, [GoalHeading(np.zeros((2, 2)), robots=[1])], horizon=3)
+
+
+def test_unicycle_facing_away_from_a_near_goal_turns_in_place():
+    """Approach heading, stop angle 0.5 rad: a unicycle facing away from a goal 1 m off keeps v = 0 and turns."""
+    goal = np.array([[1.0, 0.0]])
+    approach = GoalHeading(goal, far=2.0, stop_angle=0.5)
+    mpc = HOMPC([Unicycle(discretisation="midpoint")], [approach, Goal(goal)], horizon=4, dt=0.05)
+    res = mpc.step([np.array([0.0, 0.0, np.pi])])
+    assert abs(res.inputs[0][0]) < 1e-9 and abs(res.inputs[0][1]) > 0.5

@@ -1,8 +1,8 @@
 """Beyond the paper: an antipodal circle swap, a coupled fleet that must avoid itself.
 
 ``N`` robots start evenly spaced on a circle of radius ``R = max(3, 0.25 N)`` m centred at
-the origin, each angle moved by a seeded jitter of at most 2 degrees (uniform in
-``[-2, 2]`` degrees, ``default_rng(seed)``) so that the symmetry is not exact. The goal of
+the origin. A seeded jitter moves each angle by at most 2 degrees (uniform in
+``[-2, 2]`` degrees, ``default_rng(seed)``), so the symmetry is not exact. The goal of
 each robot is its antipode, minus its start: every straight path crosses the centre.
 Fleets: ``omni`` (all omnidirectional) or ``mixed`` (robot ``i`` a unicycle for even ``i``,
 omnidirectional for odd ``i``; a unicycle starts facing its goal and plans with the
@@ -13,86 +13,110 @@ the first planned input to the last applied one. Default duration
 
 Priorities, highest first (``method="hierarchical"``)::
 
-    dynamics > input limits > input-rate limits            (the model levels)
-    > terminal rest                                         (remedy 1: safety)
-    > collision avoidance, every pair, every step 1..n_c    (d_s = 0.5 m)
+    dynamics > input limits > input-rate limits              (the model levels)
+    > terminal rest                                           (remedy 1: safety)
+    > collision avoidance: every pair, d_s = 0.5 m            (steps 1..n_c - 1; step n_c is step n_c - 1)
+    > approach heading: unicycles within 2 m of their goal    (remedy 4: no orbit)
     > goal of robot 0 > goal of robot 1 > ... > goal of robot N-1   (remedy 2: no deadlock)
-    > goal heading (unicycles only)                         (remedy 3: a stopped unicycle turns)
+    > goal heading: unicycles farther than 2 m                (remedy 3: a stopped unicycle turns)
     > input minimisation
 
-The issue's hierarchy is the model levels, collision avoidance, one goal level for all
-robots (the goal on every horizon step) and input minimisation. Measured on this swap it
-fails in two ways; the three remedies below fix both, each inside the hierarchy.
+Each goal is the goal on every horizon step. Without unicycles the two heading levels are
+absent. The issue's hierarchy is the model levels, collision avoidance, one goal level for
+all robots, then input minimisation. On this swap it lets robots collide and it
+deadlocks. The remedies below fix both, each inside the hierarchy. The measured variants
+are in the report of issue 11.
 
 **Remedy 1, terminal rest: the collision level stays feasible.** With ``|v| <= 5`` m/s
 and rate limits of 0.95 per step a robot needs six steps to brake from full speed, more
-than the horizon of four. A plan then runs full speed into a crowd that it sees only
-0.2 s ahead; the collision level becomes infeasible (its slack is positive) and the plant
-comes closer than ``d_s`` (0.31 m at N = 10 omni). The level
+than the horizon of four. A plan then runs at full speed into a crowd it sees only
+0.2 s ahead. The collision level becomes infeasible (its slack is positive), and the
+plant comes closer than ``d_s``: 0.31 m at N = 10 omni. The level
 :class:`~hompc.tasks.motion.TerminalRest`, above collision avoidance, makes every plan end
 at rest: the inputs that move each robot are zero at the last horizon step. That is
-recursive feasibility. If step ``t``'s plan is collision-free and ends at rest, step
-``t + 1``'s nominal (the plan shifted by one step, the last input repeated) stays at rest
-after the plan's last point. For an omnidirectional robot the plant is the model, so that
-nominal is exactly the old plan's path, collision-free. It satisfies the linearised rows
-with ``x~ = 0``: the Taylor form is exact at the nominal. It also satisfies every level
-above (rates and limits were satisfied by the old plan, and the repeated rest input has
-zero rate). So the collision level is feasible again, step after step, from any start at
-rest that is feasible. Terminal rest itself is feasible from rest and stays so, for the
-same reason. It must sit above collision avoidance, not below: below it could not
+recursive feasibility. Suppose step ``t``'s plan is collision-free and ends at rest. Step
+``t + 1``'s nominal (the plan shifted by one step, the last input repeated) then stays at
+rest after the plan's last point. For an omnidirectional robot the plant is the model, so
+that nominal is exactly the old plan's path, collision-free. The linearised rows accept it
+with ``x~ = 0``, because the Taylor form is exact at the nominal. So do the levels above:
+the old plan met the limits and rates, and the repeated rest input changes by nothing. So
+the collision level is feasible again, step after step, from a feasible start at rest
+(measured: its slack stays below 3e-8, round-off). Terminal rest is itself feasible from rest and
+stays so, for the same reason. It must sit above collision avoidance: below it could not
 restrict the plans that collision avoidance accepts. Its price is speed. A plan that stops
-within four steps starts at most ``3 x 0.95 = 2.85`` m/s per axis.
+within four steps starts at most ``3 x 0.95 = 2.85`` m/s per axis. With it the last planned
+position equals the one before it, so the collision rows of step ``n_c`` would repeat those
+of step ``n_c - 1`` exactly. They are left out: repeated active rows are degenerate, and
+quadprog's active set cycled on them (one level QP of a 4-robot mixed swap took 17 million
+iterations, 60 s).
 
 **Unicycles: a margin for the model error.** A unicycle's plan is the linearised
-prediction of its mid-point model, and the plant is the continuous model. The first
-planned position and the plant's differ by at most ``e_u``. The bound
-:func:`position_error_bound`, 5.2 mm with the default limits, has two parts: the
-second-order terms of the linearisation, for input changes that the rate limits bound;
-and the mid-point model against 10 Euler sub-steps. A pair's rows therefore ask for
-``d_s + e_i + e_j``, with ``e = 0`` for an omnidirectional robot (its model is exact). The
-plant then keeps ``d_s`` wherever the plan's first step keeps its rows.
+prediction of its mid-point model; the plant is the continuous model. The first planned
+position and the plant's differ by at most ``e_u``. The bound is
+:func:`position_error_bound`, 5.2 mm with the default limits. It has two parts: the
+second-order terms of the linearisation, for input changes bounded by the rate limits; and
+the mid-point model against the 10 Euler sub-steps. The rows of pair ``(i, j)`` therefore
+ask for ``d_s + e_i + e_j``, with ``e = 0`` for an omnidirectional robot (its model is
+exact). The plant then keeps ``d_s`` wherever the plan's first step keeps its rows.
+Recursive feasibility is no longer exact for unicycles (the shifted plan is re-rolled
+through the nonlinear model). The collision level then shows slack of order 1e-4, which
+the margin covers.
 
-**Remedy 2, robot-ordered goals: no deadlock.** With one shared goal level the robots of a
-symmetric swap meet in the centre; each one's way is blocked by the others and the
-least-squares goal has nowhere to go. This happened with the mixed fleet (N = 10: no robot
-reached its goal in 30 s). Strict priorities between robots break it, and only a hierarchy
-offers them. Robot 0's goal is solved first, with every other robot free to make room
-(collision avoidance above still binds all of them). Robot 1 then gets the best it can
-without worsening robot 0, and so on down the order. At every step robot 0 has an
-unobstructed best move, then robot 1 within what is left, and so on: a symmetric standoff
-cannot form. ``goal_order="shared"`` gives the single goal level for comparison.
+**Remedy 2, robot-ordered goals: no deadlock.** With one goal level for all robots, a
+mixed swap meets in the centre and stays there: each robot's way is blocked by others,
+and the least-squares goal has nowhere to go. No robot reached its goal at N = 10, 16 and
+20 (terminal rest on). Strict priorities between robots are a remedy that only a hierarchy
+offers. Robot 0's goal is solved first, with every other robot free to make room
+(collision avoidance, above, still binds them all). Robot 1 then gets the best it can
+without worsening robot 0, and so on down the order. Every conflict is settled by the order,
+so no symmetric standoff can form. What is left is a lower robot held up behind a higher
+one: an omnidirectional robot slides around it, and a unicycle needs remedies 3 and 4.
+``goal_order="shared"`` gives the single goal level for comparison.
 
-**Remedy 3, goal heading for unicycles.** While a unicycle is at rest its position does not
-depend, to first order, on ``omega``. The goal level therefore cannot see that turning
-would help it, and a unicycle that stopped facing the wrong way stays stopped.
-:class:`~hompc.tasks.motion.GoalHeading`, just above input minimisation, turns it towards
-its goal. It uses only what the goal levels leave free (``omega`` of a robot at rest, the
-last step's ``omega``), so it never costs the goals anything.
+**Remedy 3, goal heading for unicycles far from their goal.** While a unicycle is at rest,
+its position does not depend on ``omega`` to first order. The goal level therefore cannot
+see that turning would help, and a unicycle that was pushed back and stopped facing the
+wrong way stays stopped. Without this level, 5 of 20 mixed runs (N = 8 to 20) left one
+robot 6 to 8 m from its goal. :class:`~hompc.tasks.motion.GoalHeading`, just above input
+minimisation, turns it towards its goal. If a neighbour closer than ``d_s + 0.1`` m blocks
+that direction, it turns to the nearest open direction instead (clockwise on a tie), so a
+unicycle behind a robot parked on its path can drive around it. The level uses only what
+the goal levels leave free (``omega`` of a robot at rest, the last step's ``omega``), so
+it costs the goals nothing.
 
-Weighted baseline (``method="weighted"``): the same tasks with one goal task for all robots
-in one QP. The model levels are hard; the task at position ``p`` of (terminal rest,
-collision avoidance, goal, goal heading, input minimisation) weighs ``kappa^-p``, squared
-in the cost.
+**Remedy 4, approach heading: no orbit.** A unicycle that passes beside its goal turns at
+its full 1 rad/s and keeps driving. The goal on every step makes that myopically best, so
+it circles the goal on a slowly shrinking spiral. One robot of a 20-robot mixed swap was
+still 0.1 m off after 25 s. Within 2 m of its goal a unicycle gets the heading level
+*above* the goals. If it faces more than 0.5 rad away from the goal (or from the open
+direction), its moving input ``v`` is also held at zero: it stops, turns in place, then
+drives in. It has no rows within 1 cm of the goal, where the bearing is noise. That is
+where the unicycle stops (final errors below 1 cm).
+
+Weighted baseline (``method="weighted"``): the same tasks, with one goal task for all
+robots, in one QP. The model levels are hard. The task at position ``p`` of (terminal rest,
+collision avoidance, approach heading, goal, goal heading, input minimisation; the heading
+levels only with unicycles) weighs ``kappa^-p``, squared in the cost.
 
 KPIs, from the plant at every control step (0.05 s): ``min_inter_robot_distance_m`` (the
 start included), ``goals_reached`` (robots within 0.1 m of their goal at the end),
-``time_all_goals_s`` (first sample at which every robot is within 0.1 m of its goal,
+``time_all_goals_s`` (first sample at which every robot is within 0.1 m of its goal;
 ``None`` if never), ``max_final_goal_error_m``, and the largest slack of the collision
-level (``max_collision_slack``, the norm of its rows' violation). ``timing`` adds to the
-other scenarios' keys the whole MPC step over every step of the run, from measured state to
-applied input: ``step_median_ms``, ``step_p95_ms``, ``step_max_ms``, ``rtf_median``,
-``rtf_p95``, ``rtf_max`` (step time / dt), and ``peak_rss_mb`` (peak resident memory of the
-process).
+level (``max_collision_slack``, the norm of its rows' violation; ``collision_slack`` in
+the signals, per step). ``timing`` adds to the other scenarios' keys the whole MPC step,
+measured state to applied input, over every step of the run: ``step_median_ms``,
+``step_p95_ms``, ``step_max_ms``, ``rtf_median``, ``rtf_p95``, ``rtf_max`` (step time / dt)
+and ``peak_rss_mb`` (the process's peak resident memory).
 
 Bad input has a defined behaviour. Starts closer than ``d_s``, or on top of each other,
-make the collision level infeasible at first; its slack is in the report
-(``max_collision_slack``, the ``collision_slack`` signal), the run goes on, and the
-robots separate. Coincident robots have no direction to separate in: their rows read
-``0 <= ||delta||^2 - d_s^2 < 0``. The robot-ordered goals give one, since the higher robot
-moves first. A goal inside another robot's keep-out disc leaves the lower-priority robot
-as close as collision avoidance lets it. ``N = 1`` has no pair, and its distance KPI is
-``None``. An unknown fleet, ``N < 1`` or a malformed override is a ``TaskError`` naming the
-option and the choices.
+make the collision level infeasible at first; its slack is in the report, the run goes
+on, and the level separates them (within 0.2 s in the tests). Coincident robots have no
+gradient; :class:`~hompc.tasks.CollisionAvoidance` gives each coincident pair a fixed
+direction to separate along. A goal inside another robot's keep-out disc, or a shared
+goal, leaves the lower-priority robot as close as collision avoidance lets it. ``N = 1``
+has no pair, and its distance KPIs are ``None``. An unknown fleet or goal order, ``N < 1``,
+or a malformed ``starts``/``goals`` override is a ``TaskError`` naming the option and the
+choices.
 """
 
 from __future__ import annotations
@@ -150,9 +174,14 @@ class Parameters:
         safety_distance_m: ``d_s`` of collision avoidance.
         terminal_rest: remedy 1 (a level above collision avoidance).
         goal_order: ``"robot-ordered"`` (remedy 2) or ``"shared"``.
-        goal_heading: remedy 3 (unicycles only; no level without unicycles).
-        heading_clearance_m: a neighbour closer than ``d_s`` plus this blocks the directions
-            towards it for the heading level.
+        goal_heading: remedy 3, the heading level below the goals (unicycles only).
+        heading_clearance_m: for both heading levels, a neighbour closer than ``d_s`` plus
+            this blocks the directions towards it.
+        approach_heading_m: remedy 4, the heading level above the goals for unicycles within
+            this distance of their goal; 0 turns it off (the lower level then covers all).
+        approach_stop_angle: in the approach, a unicycle facing farther than this from its
+            target heading [rad] also holds ``v = 0`` (turns in place); ``None``: never.
+        approach_near_m: the approach level has no rows this close to the goal.
         model_error_margin: widen the pairs with unicycles by :func:`position_error_bound`.
         speed_limit_mps: a tighter speed bound in every robot's input limits (``|v|``, and
             ``|vx|``, ``|vy|`` of an omnidirectional robot); ``None`` keeps the models' 5 m/s.
@@ -173,6 +202,9 @@ class Parameters:
     goal_order: str = "robot-ordered"
     goal_heading: bool = True
     heading_clearance_m: float = 0.1
+    approach_heading_m: float = 2.0
+    approach_stop_angle: float | None = 0.5
+    approach_near_m: float = 0.01
     model_error_margin: bool = True
     speed_limit_mps: float | None = None
     dt_s: float = 0.05
@@ -355,11 +387,25 @@ def build(method: str, kappa: float, p: Parameters) -> tuple[HOMPC, dict]:
     goals = goal_positions(p)
     collision = collision_tasks(fleet, p)
     has_unicycle = any("theta" in m.state_names for m in fleet)
+    approach = has_unicycle and p.approach_heading_m > p.approach_near_m
+    blocking = p.safety_distance_m + p.heading_clearance_m
     tasks: dict = {
         "rest": TerminalRest() if p.terminal_rest else None,
         "collision": collision,
+        "approach": (
+            GoalHeading(
+                goals,
+                blocking_distance=blocking,
+                near=p.approach_near_m,
+                far=p.approach_heading_m,
+                stop_angle=p.approach_stop_angle,
+                name="approach heading",
+            )
+            if approach
+            else None
+        ),
         "heading": (
-            GoalHeading(goals, blocking_distance=p.safety_distance_m + p.heading_clearance_m)
+            GoalHeading(goals, blocking_distance=blocking, near=p.approach_heading_m if approach else 0.05)
             if p.goal_heading and has_unicycle
             else None
         ),
@@ -373,6 +419,8 @@ def build(method: str, kappa: float, p: Parameters) -> tuple[HOMPC, dict]:
     if tasks["rest"] is not None:
         levels.append(TaskLevel((tasks["rest"],)))
     levels.append(TaskLevel(collision, name="collision avoidance"))
+    if tasks["approach"] is not None:
+        levels.append(TaskLevel((tasks["approach"],)))
     levels += [TaskLevel((g,)) for g in tasks["goals"]]
     if tasks["heading"] is not None:
         levels.append(TaskLevel((tasks["heading"],)))

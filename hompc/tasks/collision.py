@@ -147,9 +147,11 @@ class CollisionAvoidance(FleetTask):
         linearisation: ``"taylor"`` (safe side, default) or ``"paper"``.
         robots, steps, name: see :class:`~hompc.tasks.base.FleetTask`.
 
-    A pair whose nominal positions coincide (closer than :data:`COINCIDENT_M`) has no
-    gradient; its rows at those steps are ``u^T (delta_bar + r~) >= d_s`` with a fixed
-    direction ``u`` per pair (see :meth:`_separate`), so the level separates it.
+    A pair whose nominal positions coincide (closer than ``COINCIDENT_M`` = 1e-9 m) has
+    no gradient, and its rows would read ``0 <= -d_s^2``. At those steps its rows are
+    instead ``u^T (delta_bar + r~) >= d_s``, safe-side as ``||delta|| >= u^T delta``, with
+    a fixed unit ``u`` per pair (pair ``p`` in row order at ``p`` times the golden angle),
+    so the level separates it.
 
     Shapes: ``C`` in R^{(P q) x n}, ``d`` in R^{P q}; rows ordered pair, step.
     """

@@ -3,10 +3,12 @@
 * :class:`TerminalRest`: the inputs that move a robot are zero at the last horizon
   step, so every plan ends at rest. Placed above collision avoidance it makes that
   level recursively feasible (see :mod:`hompc.scenarios.circle_swap`).
-* :class:`GoalHeading`: a unicycle's heading points at its goal. Placed below the goal
-  it only uses what the goal leaves free: a unicycle at rest cannot see, to first
-  order, that turning helps it move (its position does not depend on ``omega``
-  while ``v = 0``), so without it a stopped unicycle can stay stopped.
+* :class:`GoalHeading`: a unicycle's heading points at its goal, or at the open
+  direction nearest to it when neighbours block the way; optionally it also stops a
+  unicycle that faces too far away, so that it turns in place. Below the goals it only
+  uses what they leave free: while a unicycle is at rest its position does not depend
+  on ``omega`` to first order, so the goal cannot see that turning helps. Above the
+  goals, near its goal, it keeps a unicycle from circling the goal.
 """
 
 from __future__ import annotations
@@ -96,12 +98,17 @@ class GoalHeading(FleetTask):
 
         theta~_{i,k} = wrap(phi_{i,k} - theta_bar_{i,k})          (wrap to [-pi, pi))
 
-    A robot within ``near`` of its goal gets no row there (the bearing is undefined).
+    Rows exist only where ``near < ||g_i - r_bar_{i,k}|| <= far``: within ``near`` the
+    bearing is undefined; ``far`` lets one task act only close to the goal.
 
     Args:
         goals: (n_r, 2) one goal per robot of the fleet [m] (rows of other robots unused).
         blocking_distance: neighbours closer than this block directions [m]; 0 = none.
-        near: no heading row closer than this to the goal [m].
+        near: no heading row this close to the goal or closer [m].
+        far: no heading row farther than this from the goal [m] (default: no limit).
+        stop_angle: a robot whose first heading row asks to turn by more than this [rad]
+            also gets rows ``u~_{i,k,c} = -u_bar_{i,k,c}`` for its moving inputs ``c``
+            (:func:`moving_inputs`) at every step: it stops and turns in place. ``None``: never.
         robots, steps, name: see :class:`~hompc.tasks.base.FleetTask`.
     """
 
@@ -114,6 +121,8 @@ class GoalHeading(FleetTask):
         *,
         blocking_distance: float = 0.0,
         near: float = 0.05,
+        far: float = np.inf,
+        stop_angle: float | None = None,
         robots=None,
         steps=None,
         name: str | None = None,
@@ -125,8 +134,12 @@ class GoalHeading(FleetTask):
         for what, value in (("near", near), ("blocking_distance", blocking_distance)):
             if not (np.isfinite(value) and value >= 0):
                 raise TaskError(f"task {self.name!r}: {what} must be finite and >= 0, got {value!r}")
+        if not far > near:
+            raise TaskError(f"task {self.name!r}: far ({far!r}) must be greater than near ({near!r})")
         self.goals = goals
         self.near = float(near)
+        self.far = float(far)
+        self.stop_angle = None if stop_angle is None else float(stop_angle)
         self.blocking_distance = float(blocking_distance)
 
     def check(self, fleet, horizon, robots) -> None:
@@ -169,14 +182,25 @@ class GoalHeading(FleetTask):
         phi, to_goal = self.targets(point)
         theta = np.stack([point.states(i)[steps, lay.fleet[i].state_index("theta")] for i in robots])
         error = (phi - theta + np.pi) % (2.0 * np.pi) - np.pi
-        keep = (to_goal > self.near).ravel()
+        inside = (to_goal > self.near) & (to_goal <= self.far)  # (m, q)
+        keep = inside.ravel()
         comps = np.array([lay.fleet[i].state_index("theta") for i in robots])
         cols = lay.state_start[robots][:, None] + (steps[None] - 1) * lay.n_states[robots][:, None] + comps[:, None]
-        cols = cols.ravel()[keep]
+        cols = [cols.ravel()[keep]]
+        b = [error.ravel()[keep]]
+        if self.stop_angle is not None:
+            # a robot facing more than stop_angle away at its first row stops: v~_{i,k} = -v_bar_{i,k}
+            first = np.where(inside.any(axis=1), np.abs(error[np.arange(robots.size), inside.argmax(axis=1)]), 0.0)
+            for a in np.flatnonzero(first > self.stop_angle):
+                i = int(robots[a])
+                moving = moving_inputs(lay.fleet[i])
+                cols.append(lay.input_columns([i])[0][:, moving].ravel())
+                b.append(-point.inputs(i)[:, moving].ravel())
+        cols, b = np.concatenate(cols), np.concatenate(b)
         if cols.size == 0:
             return self.empty(lay)
         A = scatter(cols.size, lay.n, np.arange(cols.size), cols, 1.0)
-        return rows_task(self.name, lay.n, A=A, b=error.ravel()[keep], fixed=True)
+        return rows_task(self.name, lay.n, A=A, b=b, fixed=True)
 
 
 def open_direction(beta: float, centres: np.ndarray) -> float:
