@@ -56,6 +56,7 @@ def _cmd_run(args) -> int:
         "switch": args.switch,
         "robots": args.robots,
         "seed": args.seed,
+        "goal_order": args.goal_order,
     }
     try:
         result = scenarios.run(args.scenario, **given)
@@ -90,6 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--switch", help="coverage-charging: battery (default) or fixed (15 s)")
     p.add_argument("--robots", type=int, help="circle-swap: number of robots (default 20)")
     p.add_argument("--seed", type=int, help="circle-swap: seed of the start jitter (default 0)")
+    p.add_argument("--goal-order", help="circle-swap: auto (default), robot-ordered or shared goal levels")
     p.add_argument("--out", default="results")
     p.set_defaults(func=_cmd_run)
     p = sub.add_parser("check", help="cross-check the backends and the reference on random hierarchies")

@@ -187,7 +187,8 @@ def test_robots_on_top_of_each_other_are_separated(fleet):
 
     Robot 0 (higher priority) gets the goal, robot 1 waits 0.5 m off it.
     """
-    res = run(n_robots=3, fleet=fleet, starts=[(-1.0, 0.0), (-1.0, 0.0), (2.0, 2.0)], duration_s=5.0)
+    starts = [(-1.0, 0.0), (-1.0, 0.0), (2.0, 2.0)]
+    res = run(n_robots=3, fleet=fleet, starts=starts, goal_order="robot-ordered", duration_s=5.0)
     _, D = res.sim.pair_distances()
     assert D[0].min() == 0.0 and D[4:].min() >= SAFETY - TOLERANCE
     assert res.kpis["max_collision_slack"] > 0.1
@@ -197,11 +198,22 @@ def test_robots_on_top_of_each_other_are_separated(fleet):
 
 def test_goal_inside_another_robots_keep_out_disc_leaves_the_lower_robot_outside():
     """Robot 1's goal is 0.2 m from robot 0's: robot 0 (higher priority) reaches it, robot 1 stops 0.5 m off."""
-    res = run(n_robots=2, starts=[(-3.0, 0.0), (3.0, 0.0)], goals=[(1.0, 0.0), (1.2, 0.0)], duration_s=5.0)
+    starts, goals = [(-3.0, 0.0), (3.0, 0.0)], [(1.0, 0.0), (1.2, 0.0)]
+    res = run(n_robots=2, starts=starts, goals=goals, goal_order="robot-ordered", duration_s=5.0)
     k = res.kpis
     assert k["goals_reached"] == 1 and k["min_inter_robot_distance_m"] >= SAFETY - TOLERANCE
     assert np.linalg.norm(res.sim.positions[-1, 0] - (1.0, 0.0)) < 1e-6
     assert k["max_final_goal_error_m"] == pytest.approx(0.3, abs=1e-3)
+
+
+def test_goal_order_auto_shares_the_goal_for_omni_and_orders_it_for_mixed():
+    """``auto``: one goal level for the omni fleet, one per robot (in robot order) for the mixed fleet."""
+    assert Parameters(fleet="omni").goal_levels == "shared" and Parameters(fleet="mixed").goal_levels == "robot-ordered"
+    omni = run(n_robots=3, duration_s=0.1).extras["levels"]
+    mixed = run(n_robots=3, fleet="mixed", duration_s=0.1).extras["levels"]
+    assert "goal" in omni and "goal 0" not in omni
+    assert mixed.index("approach heading") < mixed.index("goal 0") < mixed.index("goal 1") < mixed.index("goal 2")
+    assert mixed.index("goal 2") < mixed.index("goal heading") < mixed.index("input minimisation")
 
 
 def test_weighted_baseline_runs_with_the_same_kpis():

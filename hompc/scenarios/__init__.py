@@ -1,14 +1,14 @@
 """The scenarios of Section V, each as data plus one function that runs it.
 
-======================  =========  ==============================================
+======================  =========  =====================================================================
 name                    section    options
-======================  =========  ==============================================
+======================  =========  =====================================================================
 ``conflicting-goals``   V-A1       method, kappa
 ``multiple-tasks``      V-A2       method, kappa, sigma
 ``coverage-charging``   V-B1       method, fleet (``6u``, ``4u2o``), switch
 ``formation-centroid``  V-B2       method, order (``formation-first``, ``centroid-first``)
-``circle-swap``         beyond     method, robots, fleet (``omni``, ``mixed``), seed, kappa
-======================  =========  ==============================================
+``circle-swap``         beyond     method, robots, fleet (``omni``, ``mixed``), seed, kappa, goal_order
+======================  =========  =====================================================================
 
 ``run(name, **options)`` returns a :class:`~hompc.scenarios.base.ScenarioResult`.
 """

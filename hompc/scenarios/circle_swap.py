@@ -17,15 +17,15 @@ Priorities, highest first (``method="hierarchical"``)::
     > terminal rest                                           (remedy 1: safety)
     > collision avoidance: every pair, d_s = 0.5 m            (steps 1..n_c - 1; step n_c is step n_c - 1)
     > approach heading: unicycles within 2 m of their goal    (remedy 4: no orbit)
-    > goal of robot 0 > goal of robot 1 > ... > goal of robot N-1   (remedy 2: no deadlock)
+    > goal of robot 0 > goal of robot 1 > ... > goal of robot N-1   (remedy 2: no deadlock; mixed fleet)
     > goal heading: unicycles farther than 2 m                (remedy 3: a stopped unicycle turns)
     > input minimisation
 
-Each goal is the goal on every horizon step. Without unicycles the two heading levels are
-absent. The issue's hierarchy is the model levels, collision avoidance, one goal level for
-all robots, then input minimisation. On this swap it lets robots collide and it
-deadlocks. The remedies below fix both, each inside the hierarchy. The measured variants
-are in the report of issue 11.
+Each goal is the goal on every horizon step. The omni fleet has one goal level for all
+robots instead of the robot order, and no heading levels (they act on unicycles only).
+The issue's hierarchy is the model levels, collision avoidance, one goal level for all
+robots, then input minimisation. On this swap it lets robots collide, and the mixed fleet
+deadlocks. The remedies below fix both, each inside the hierarchy.
 
 **Remedy 1, terminal rest: the collision level stays feasible.** With ``|v| <= 5`` m/s
 and rate limits of 0.95 per step a robot needs six steps to brake from full speed, more
@@ -71,7 +71,12 @@ offers. Robot 0's goal is solved first, with every other robot free to make room
 without worsening robot 0, and so on down the order. Every conflict is settled by the order,
 so no symmetric standoff can form. What is left is a lower robot held up behind a higher
 one: an omnidirectional robot slides around it, and a unicycle needs remedies 3 and 4.
-``goal_order="shared"`` gives the single goal level for comparison.
+The omni fleet does not stall with one shared goal level. With terminal rest every robot
+reached its goal in all 17 measured runs (N = 4 to 30, seeds 0 to 4), and sooner than in
+robot order: 4.4 s against 7.7 s at N = 20, where the lower robots wait. N goal levels
+also cost N level QPs per step. So ``goal_order="auto"`` (the default) shares the goal
+level for the omni fleet and orders it for the mixed one; ``"robot-ordered"`` and
+``"shared"`` force either.
 
 **Remedy 3, goal heading for unicycles far from their goal.** While a unicycle is at rest,
 its position does not depend on ``omega`` to first order. The goal level therefore cannot
@@ -113,7 +118,8 @@ make the collision level infeasible at first; its slack is in the report, the ru
 on, and the level separates them (within 0.2 s in the tests). Coincident robots have no
 gradient; :class:`~hompc.tasks.CollisionAvoidance` gives each coincident pair a fixed
 direction to separate along. A goal inside another robot's keep-out disc, or a shared
-goal, leaves the lower-priority robot as close as collision avoidance lets it. ``N = 1``
+goal, leaves the lower-priority robot as close as collision avoidance lets it (with one
+shared goal level, both robots stop short of it). ``N = 1``
 has no pair, and its distance KPIs are ``None``. An unknown fleet or goal order, ``N < 1``,
 or a malformed ``starts``/``goals`` override is a ``TaskError`` naming the option and the
 choices.
@@ -155,8 +161,9 @@ __all__ = [
 
 #: The fleets: robot ``i``'s type.
 FLEETS = ("omni", "mixed")
-#: One goal level per robot in robot order, or one goal level for all.
-GOAL_ORDERS = ("robot-ordered", "shared")
+#: One goal level per robot in robot order, one goal level for all, or ``auto``: shared for
+#: an all-omnidirectional fleet, robot-ordered with unicycles (see the module docstring).
+GOAL_ORDERS = ("auto", "robot-ordered", "shared")
 
 
 @dataclass(frozen=True)
@@ -173,7 +180,8 @@ class Parameters:
         goals: override of the goals, ``N`` pairs [m]; default the antipodes of the starts.
         safety_distance_m: ``d_s`` of collision avoidance.
         terminal_rest: remedy 1 (a level above collision avoidance).
-        goal_order: ``"robot-ordered"`` (remedy 2) or ``"shared"``.
+        goal_order: ``"robot-ordered"`` (remedy 2), ``"shared"``, or ``"auto"``: shared for
+            the omni fleet, robot-ordered for the mixed one (:attr:`goal_levels`).
         goal_heading: remedy 3, the heading level below the goals (unicycles only).
         heading_clearance_m: for both heading levels, a neighbour closer than ``d_s`` plus
             this blocks the directions towards it.
@@ -199,7 +207,7 @@ class Parameters:
     goals: tuple | None = None
     safety_distance_m: float = 0.5
     terminal_rest: bool = True
-    goal_order: str = "robot-ordered"
+    goal_order: str = "auto"
     goal_heading: bool = True
     heading_clearance_m: float = 0.1
     approach_heading_m: float = 2.0
@@ -239,6 +247,13 @@ class Parameters:
                     )
         if self.duration_s is not None and not (math.isfinite(self.duration_s) and self.duration_s > 0):
             raise TaskError(f"scenario 'circle-swap': duration must be positive, got {self.duration_s!r}")
+
+    @property
+    def goal_levels(self) -> str:
+        """The goal order in use: ``goal_order``, with ``auto`` resolved by the fleet."""
+        if self.goal_order != "auto":
+            return self.goal_order
+        return "shared" if self.fleet == "omni" else "robot-ordered"
 
     @property
     def radius(self) -> float:
@@ -411,7 +426,7 @@ def build(method: str, kappa: float, p: Parameters) -> tuple[HOMPC, dict]:
         ),
         "inputs": InputMinimisation(),
     }
-    if method == "hierarchical" and p.goal_order == "robot-ordered":
+    if method == "hierarchical" and p.goal_levels == "robot-ordered":
         tasks["goals"] = tuple(Goal(goals[i], robots=[i], name=f"goal {i}") for i in range(p.n_robots))
     else:
         tasks["goals"] = (Goal(goals, name="goal"),)
@@ -508,6 +523,7 @@ def run(method: str = "hierarchical", kappa: float = 10.0, progress: bool = Fals
         "fleet": p.fleet,
         "seed": p.seed,
         "kappa": kappa if method == "weighted" else None,
+        "goal_order": p.goal_levels if method == "hierarchical" else "shared",
     }
     extras = {
         "starts": start_positions(p),
@@ -530,7 +546,10 @@ SCENARIO = register(
             Option("fleet", "omni", FLEETS, help="all omnidirectional, or unicycles and omni alternating"),
             Option("seed", 0, kind=int, help="seed of the angular jitter (at most 2 degrees)"),
             Option("kappa", 10.0, kind=float, help="weighted mode: the task at position p weighs kappa^-p"),
+            Option("goal_order", "auto", GOAL_ORDERS, help="goal levels: auto = shared (omni), robot-ordered (mixed)"),
         ),
-        runner=lambda method, robots, fleet, seed, kappa: run(method, kappa, n_robots=robots, fleet=fleet, seed=seed),
+        runner=lambda method, robots, fleet, seed, kappa, goal_order: run(
+            method, kappa, n_robots=robots, fleet=fleet, seed=seed, goal_order=goal_order
+        ),
     )
 )
