@@ -59,8 +59,8 @@ the mid-point model against the 10 Euler sub-steps. The rows of pair ``(i, j)`` 
 ask for ``d_s + e_i + e_j``, with ``e = 0`` for an omnidirectional robot (its model is
 exact). The plant then keeps ``d_s`` wherever the plan's first step keeps its rows.
 Recursive feasibility is no longer exact for unicycles (the shifted plan is re-rolled
-through the nonlinear model). The collision level then shows slack of order 1e-4, which
-the margin covers.
+through the nonlinear model). The collision level then shows slack up to about 1e-3 (row
+units, m^2), which the margin covers.
 
 **Remedy 2, robot-ordered goals: no deadlock.** With one goal level for all robots, a
 mixed swap meets in the centre and stays there: each robot's way is blocked by others,
@@ -82,8 +82,8 @@ level for the omni fleet and orders it for the mixed one; ``"robot-ordered"`` an
 its position does not depend on ``omega`` to first order. The goal level therefore cannot
 see that turning would help, and a unicycle that was pushed back and stopped facing the
 wrong way stays stopped. Without this level, 5 of 20 mixed runs (N = 8 to 20) left one
-robot 6 to 8 m from its goal. :class:`~hompc.tasks.motion.GoalHeading`, just above input
-minimisation, turns it towards its goal. If a neighbour closer than ``d_s + 0.1`` m blocks
+or two robots 6 to 8 m from their goals. :class:`~hompc.tasks.motion.GoalHeading`, just
+above input minimisation, turns it towards its goal. If a neighbour closer than ``d_s + 0.1`` m blocks
 that direction, it turns to the nearest open direction instead (clockwise on a tie), so a
 unicycle behind a robot parked on its path can drive around it. The level uses only what
 the goal levels leave free (``omega`` of a robot at rest, the last step's ``omega``), so
