@@ -83,9 +83,9 @@ its position does not depend on ``omega`` to first order. The goal level therefo
 see that turning would help, and a unicycle that was pushed back and stopped facing the
 wrong way stays stopped. Without this level, 5 of 20 mixed runs (N = 8 to 20) left one
 or two robots 6 to 8 m from their goals. :class:`~hompc.tasks.motion.GoalHeading`, just
-above input minimisation, turns it towards its goal. If a neighbour closer than ``d_s + 0.1`` m blocks
-that direction, it turns to the nearest open direction instead (clockwise on a tie), so a
-unicycle behind a robot parked on its path can drive around it. The level uses only what
+above input minimisation, turns it towards its goal. If a neighbour closer than
+``d_s + 0.1`` m blocks that direction, it turns to the nearest open direction instead
+(clockwise on a tie), so a unicycle behind a robot parked on its path can drive around it. The level uses only what
 the goal levels leave free (``omega`` of a robot at rest, the last step's ``omega``), so
 it costs the goals nothing.
 
