@@ -87,6 +87,11 @@ class OneBlock:
 
     def check_held(self, a: LevelAnswer) -> None:
         """Strict priority: the answer may raise a kept held row by its hold margin at most."""
+        if self._answer_at(a):
+            self._check_rows(a)
+
+    def _answer_at(self, a: LevelAnswer) -> bool:
+        """Complete ``a`` (``dx``, ``C x`` at the new ``x``, the hold scale); whether held rows need a check."""
         h = self.h
         if a.dx is None:
             a.dx = a.z if self.N is None else self.N @ a.z
@@ -94,11 +99,15 @@ class OneBlock:
         if a.Cx_new is None:
             a.Cx_new = self.C_all[: h + self.k] @ self.x_new
         if not h:
-            return
+            return False
         if a.scale is None:
             a.scale = hold_scale(self.bound_all[:h])
-        # (an answer not checked yet came from a QP, which had the drop test: keep is set)
-        if not a.checked and a.keep.any():
+        return not a.checked
+
+    def _check_rows(self, a: LevelAnswer) -> None:
+        """Raise if a kept held row rose beyond its margin (the QP's drop test set ``a.keep``)."""
+        h = self.h
+        if a.keep.any():
             allowed = np.where(a.keep, (a.tol + 1e-7) * a.scale, 0.0)
             excess = a.Cx_new[:h] - self.bound_all[:h]
             worst = int(np.argmax(np.where(a.keep, excess - allowed, -np.inf)))
@@ -182,11 +191,10 @@ class OneBlock:
                 eq_allow[j] += opts.tau * step
             if not h:
                 continue
-            if keep is None:
-                keep = drop_test(C_all, h, N, self.drops, opts.drop_tolerance)
+            keep = self._held_kept(h, N, keep)
             n_held = int(np.count_nonzero(keep))
             if n_held < h:
-                norm = row_norms(C_all, self.drops, opts.drop_tolerance)[0][:h]
+                norm = self._held_norms(h)
                 row_allow[:h][~keep] += opts.drop_tolerance * norm[~keep] * step
             if n_held:
                 row_allow[:h] += np.where(keep, (tol_used + 1e-7) * scale, 0.0)
@@ -197,6 +205,14 @@ class OneBlock:
             seg = row_allow[lo:hi]
             bound[lvl] += math.sqrt(float(seg @ seg))
         out.bound_sq += bound * bound
+
+    def _held_kept(self, h: int, N, keep):
+        """For :meth:`settle`: the first ``h`` held rows the step's QP kept (its drop test, rerun if it did not run)."""
+        return keep if keep is not None else drop_test(self.C_all, h, N, self.drops, self.opts.drop_tolerance)
+
+    def _held_norms(self, h: int) -> np.ndarray:
+        """For :meth:`settle`: ``||c||`` of the first ``h`` held rows."""
+        return row_norms(self.C_all, self.drops, self.opts.drop_tolerance)[0][:h]
 
 
 __all__ = ["OneBlock"]

@@ -25,14 +25,12 @@ steps, which the tests compare against.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import scipy.sparse as sp
 
 from hompc.hqp import components
 from hompc.hqp.block import OneBlock
-from hompc.hqp.held import as_csr, hold_scale, priority_lost, row_norms_sparse
+from hompc.hqp.held import as_csr, priority_lost, row_norms_sparse
 from hompc.hqp.level_qp import LevelAnswer
 
 __all__ = ["SparseBlock"]
@@ -84,18 +82,9 @@ class SparseBlock(OneBlock):
         limit = self.opts.drop_tolerance * np.maximum(self._norms[rows], 1e-300)
         return row_norms_sparse(CN) > limit
 
-    def check_held(self, a: LevelAnswer) -> None:
-        """Strict priority: no held row that still touches a free variable rises beyond its hold margin."""
+    def _check_rows(self, a: LevelAnswer) -> None:
+        """Raise if a held row that still touches a free variable rose beyond its hold margin."""
         h = self.h
-        if a.dx is None:
-            a.dx = a.z if self.N is None else self.N @ a.z
-        self.x_new = self.x + a.dx
-        if a.Cx_new is None:
-            a.Cx_new = self.C_all[: h + self.k] @ self.x_new
-        if not h or a.checked:
-            return
-        if a.scale is None:
-            a.scale = hold_scale(self.bound_all[:h])
         allowed = (a.tol + 1e-7) * a.scale
         excess = a.Cx_new[:h] - self.bound_all[:h]
         over = np.flatnonzero(excess > allowed)
@@ -117,35 +106,15 @@ class SparseBlock(OneBlock):
         self.N = V if self.N is None else as_csr(self.N @ V)
         self.eq_held.append(self.i)
 
-    def settle(self) -> None:
-        """Held and dropped rows per level and the drift bounds, sparse.
-
-        As :meth:`hompc.hqp.block.OneBlock.settle`.
-        """
-        opts, out = self.opts, self.out
+    def _held_kept(self, h: int, N, keep):
+        """For :meth:`settle`: the drop test of the first ``h`` held rows at the step's ``N``, sparse."""
         if self._norms is None:
             self._norms = row_norms_sparse(self.C_all)
-        norm = self._norms
-        row_allow = np.zeros(self.C_all.shape[0])
-        eq_allow = np.zeros(self.n_levels)
-        for i, h, keep, N, scale, tol_used, step, n_eq in self.steps:
-            for j in self.eq_held[:n_eq]:
-                eq_allow[j] += opts.tau * step
-            if not h:
-                continue
-            CN = self.C_all[:h] if N is None else self.C_all[:h] @ N
-            keep = row_norms_sparse(CN) > opts.drop_tolerance * np.maximum(norm[:h], 1e-300)
-            n_held = int(np.count_nonzero(keep))
-            if n_held < h:
-                row_allow[:h][~keep] += opts.drop_tolerance * norm[:h][~keep] * step
-            if n_held:
-                if scale is None:
-                    scale = hold_scale(self.bound_all[:h])
-                row_allow[:h] += np.where(keep, (tol_used + 1e-7) * scale, 0.0)
-            out.held[i] += n_held
-            out.dropped[i] += h - n_held
-        bound = eq_allow
-        for lvl, lo, hi in self.held_of:
-            seg = row_allow[lo:hi]
-            bound[lvl] += math.sqrt(float(seg @ seg))
-        out.bound_sq += bound * bound
+        CN = self.C_all[:h] if N is None else self.C_all[:h] @ N
+        return row_norms_sparse(CN) > self.opts.drop_tolerance * np.maximum(self._norms[:h], 1e-300)
+
+    def _held_norms(self, h: int) -> np.ndarray:
+        """For :meth:`settle`: ``||c||`` of the first ``h`` held rows."""
+        if self._norms is None:
+            self._norms = row_norms_sparse(self.C_all)
+        return self._norms[:h]
