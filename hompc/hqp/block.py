@@ -165,8 +165,8 @@ class OneBlock:
         out.rank[i] += self.rank
         out.nullspace_dim[i] += self.nb if self.N is None else self.N.shape[1]
         out.tol[i] = max(out.tol[i], a.tol if a is not None else 0.0)
-        if a is not None and a.solver not in out.solvers[i]:
-            out.solvers[i].append(a.solver)
+        if a is not None:
+            out.solver(i, (a.solver,))
         out.time[i] += time.perf_counter() - self.t0
 
     def finish(self) -> list:

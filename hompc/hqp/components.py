@@ -19,7 +19,7 @@ import scipy.sparse as sp
 
 from hompc.backends.quadprog_backend import QuadprogBackend
 from hompc.blocks import find_blocks
-from hompc.hqp.held import hold_scale, row_norms_sparse
+from hompc.hqp.held import hold_scale
 from hompc.hqp.level_qp import LevelAnswer, _quadprog, full
 from hompc.qp import level_qp_arrays
 from hompc.task import Task
@@ -95,10 +95,8 @@ class _SparseLevel:
         self.base = _pattern(N, w.nz)  # which coordinates z belong together (one robot's block of N)
         self.HN = sp.csr_array(w.C_all[:h] if N is None else w.C_all[:h] @ N)  # held rows in z
         self.CN = sp.csr_array(w.C if N is None else w.C @ N)  # the level's own rows in z
-        if w._norms is None:
-            w._norms = row_norms_sparse(w.C_all)
         # held rows that still touch a free variable (the drop test, once for the level)
-        self.movable = row_norms_sparse(self.HN) > w.opts.drop_tolerance * np.maximum(w._norms[:h], 1e-300)
+        self.movable = w.still_touch(self.HN, w.row_norms()[:h])
         self.held_gap = w.bound_all[:h] + tol * scale - w.Cx_all[:h]
         self.gap = w.d - w.Cx_all[h : h + w.k]
         self.work_h = np.zeros(h, dtype=bool)

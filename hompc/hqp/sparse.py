@@ -68,19 +68,22 @@ class SparseBlock(OneBlock):
     solve_level_qp = components.solve_sparse_level
     """Eq. (8): :func:`hompc.hqp.components.solve_sparse_level`."""
 
-    def drop_test(self) -> np.ndarray:
-        """(h,) the held rows that still touch a free variable (every held row)."""
-        return self.touching(np.arange(self.h))
-
     def touching(self, rows: np.ndarray) -> np.ndarray:
         """For held ``rows``: whether ``||c N|| > drop_tolerance ||c||`` (the row still touches a free variable)."""
         if rows.size == 0:
             return np.ones(0, dtype=bool)
+        CN = self.C_all[rows] if self.N is None else self.C_all[rows] @ self.N
+        return self.still_touch(CN, self.row_norms()[rows])
+
+    def still_touch(self, CN, norms: np.ndarray) -> np.ndarray:
+        """The drop test of :mod:`hompc.hqp.held` on rows ``C N`` whose ``||c||`` are ``norms``."""
+        return row_norms_sparse(CN) > self.opts.drop_tolerance * np.maximum(norms, 1e-300)
+
+    def row_norms(self) -> np.ndarray:
+        """``||c||`` of every stacked inequality row, computed once."""
         if self._norms is None:
             self._norms = row_norms_sparse(self.C_all)
-        CN = self.C_all[rows] if self.N is None else self.C_all[rows] @ self.N
-        limit = self.opts.drop_tolerance * np.maximum(self._norms[rows], 1e-300)
-        return row_norms_sparse(CN) > limit
+        return self._norms
 
     def _check_rows(self, a: LevelAnswer) -> None:
         """Raise if a held row that still touches a free variable rose beyond its hold margin."""
@@ -108,13 +111,9 @@ class SparseBlock(OneBlock):
 
     def _held_kept(self, h: int, N, keep):
         """For :meth:`settle`: the drop test of the first ``h`` held rows at the step's ``N``, sparse."""
-        if self._norms is None:
-            self._norms = row_norms_sparse(self.C_all)
         CN = self.C_all[:h] if N is None else self.C_all[:h] @ N
-        return row_norms_sparse(CN) > self.opts.drop_tolerance * np.maximum(self._norms[:h], 1e-300)
+        return self.still_touch(CN, self._held_norms(h))
 
     def _held_norms(self, h: int) -> np.ndarray:
         """For :meth:`settle`: ``||c||`` of the first ``h`` held rows."""
-        if self._norms is None:
-            self._norms = row_norms_sparse(self.C_all)
-        return self._norms[:h]
+        return self.row_norms()[:h]
