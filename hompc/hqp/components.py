@@ -306,7 +306,7 @@ def _solve_big(i, M, res, CN, gap, HN, held_gap, opts, cols, z, used, memo, ids)
             return
     Q, p, G, rhs = level_qp_arrays(Mc, res[rm], Cc, gap[rc], Hc, held_gap[rh], opts.sigma)
     nb = cols.size
-    xi, solver = _piqp_polished(Q, p, G, rhs), "piqp (sparse) + quadprog"
+    xi, solver = _piqp_polished(Q, p, G, rhs)
     if xi is not None:
         zc = xi[:nb]
     else:
@@ -330,22 +330,89 @@ def _solve_big(i, M, res, CN, gap, HN, held_gap, opts, cols, z, used, memo, ids)
         memo[key] = zc
 
 
-def _piqp_polished(Q, p, G, rhs) -> np.ndarray | None:
-    """The exact optimum of a large component: PIQP finds the active rows, quadprog solves with them.
+def _piqp_polished(Q, p, G, rhs) -> tuple[np.ndarray | None, str]:
+    """The exact optimum of a large component: PIQP finds the active rows, a KKT solve makes it exact.
 
     An interior point stops at a tolerance, and the regulariser ``sigma`` of eq. (9) makes the
     optimum sensitive to it (a dual residual ``eps`` moves ``z`` by about ``eps / sigma``). So
-    PIQP's answer only names the rows that are active (or nearly); quadprog then solves the QP
-    with those rows exactly, and rows its answer violates join, as in constraint generation:
-    an answer that satisfies every row is the optimum of the whole QP. ``None`` if either fails.
+    PIQP's answer only names the active rows ``W`` (positive multipliers). The optimum of the
+    QP with ``W`` held as equalities is then one sparse KKT solve (:func:`_kkt_polish`); it
+    is the optimum of the whole QP if it satisfies every row and PIQP's nonnegative multipliers
+    make it stationary (a QP with ``Q`` positive definite has one minimiser on each face). If
+    that check fails, quadprog solves with the rows PIQP found active, and rows its answer
+    violates join, as in constraint generation (:func:`_polish`).
+
+    Returns ``(xi, the solvers that answered)``, ``xi = None`` if PIQP and quadprog both fail.
     """
-    xi = _piqp_sparse(Q, p, G, rhs)
-    if xi is None:
-        return None
+    found = _piqp_sparse(Q, p, G, rhs)
+    if found is None:
+        return None, "piqp (sparse)"
+    xi, lam = found
     if G.shape[0] == 0:
-        return xi
+        return xi, "piqp (sparse)"
     G = sp.csr_array(G)
-    return _polish(Q.toarray(), p, G, rhs, rhs - G @ xi <= 1e-6 * np.maximum(1.0, np.abs(rhs)))
+    exact = _kkt_polish(Q, p, G, rhs, xi, lam)
+    if exact is not None:
+        return exact, "piqp (sparse) + KKT"
+    active = rhs - G @ xi <= 1e-6 * np.maximum(1.0, np.abs(rhs))
+    return _polish(Q.toarray(), p, G, rhs, active), "piqp (sparse) + quadprog"
+
+
+KKT_DELTA = 1e-10
+"""Regulariser of the KKT solve in :func:`_kkt_polish` (rows of ``W`` may be linearly dependent)."""
+
+
+def _kkt_polish(Q, p, G, rhs, xi: np.ndarray, lam: np.ndarray) -> np.ndarray | None:
+    """The minimiser of ``1/2 xi^T Q xi + p^T xi`` with the rows ``W`` of ``G xi <= rhs`` active.
+
+    ``xi`` and ``lam`` are PIQP's answer and multipliers. ``W`` are the rows whose multiplier
+    exceeds their slack ``rhs - G xi`` (at an interior point's end one of the two is about
+    zero) and ``1e-6`` of the largest; if that face fails the check below, the rows with a
+    smaller multiplier (weakly active: both about zero) join and the face is tried once more.
+
+    Each try is one sparse LU of the quasi-definite ``[[Q, G_W^T], [G_W, -delta I]]`` and three
+    steps of iterative refinement on the exact system (``delta = KKT_DELTA``: a degenerate
+    vertex has more active rows than free directions). The answer is returned only if it is
+    the optimum of the whole QP to round-off: every row holds (``1e-9`` relative), and with
+    PIQP's multipliers ``lam >= 0`` on ``W`` the gradient ``Q xi + p + G_W^T lam`` vanishes
+    (``1e-7`` relative to ``p``).
+    """
+    slack = rhs - G @ xi
+    top = max(1.0, float(lam.max()))
+    strong = lam > np.maximum(slack, 1e-6 * top)
+    weak = lam > np.maximum(slack, 1e-12 * top)
+    for W in (strong, weak) if (weak & ~strong).any() else (strong,):
+        out = _kkt_face(Q, p, G, rhs, lam, np.flatnonzero(W))
+        if out is not None:
+            return out
+    return None
+
+
+def _kkt_face(Q, p, G, rhs, lam, W: np.ndarray) -> np.ndarray | None:
+    """One try of :func:`_kkt_polish` with the face ``W`` (row indices)."""
+    import scipy.sparse.linalg as spl
+
+    n, m = Q.shape[0], W.size
+    GW = G[W]
+    K0 = sp.bmat([[sp.csc_array(Q), GW.T], [GW, None]], format="csc")
+    K = (K0 - sp.block_diag([sp.csc_array((n, n)), KKT_DELTA * sp.identity(m)])).tocsc()
+    b = np.concatenate([-p, rhs[W]])
+    try:
+        lu = spl.splu(K)
+    except RuntimeError:  # exactly singular: let quadprog decide
+        return None
+    sol = lu.solve(b)
+    for _ in range(3):
+        sol = sol + lu.solve(b - K0 @ sol)
+    xi = sol[:n]
+    if not np.isfinite(xi).all():
+        return None
+    if np.max(G @ xi - rhs) > 1e-9 * max(1.0, float(np.max(np.abs(rhs)))):
+        return None
+    grad = Q @ xi + p + GW.T @ lam[W]
+    if np.max(np.abs(grad)) > 1e-7 * max(1.0, float(np.max(np.abs(p)))):
+        return None
+    return xi
 
 
 def _polish(Q: np.ndarray, p, G, rhs, active: np.ndarray, rounds: int = 20) -> np.ndarray | None:
@@ -364,8 +431,9 @@ def _polish(Q: np.ndarray, p, G, rhs, active: np.ndarray, rounds: int = 20) -> n
     return None
 
 
-def _piqp_sparse(Q, p, G, rhs) -> np.ndarray | None:
-    """PIQP sparse on ``min 1/2 xi^T Q xi + p^T xi`` s.t. ``G xi <= rhs``; ``None`` unless solved and feasible."""
+def _piqp_sparse(Q, p, G, rhs) -> tuple[np.ndarray, np.ndarray] | None:
+    """PIQP sparse on ``min 1/2 xi^T Q xi + p^T xi`` s.t. ``G xi <= rhs``: ``(xi, multipliers of the rows)``,
+    ``None`` unless solved and feasible."""
     import piqp
 
     solver = piqp.SparseSolver()
@@ -388,7 +456,7 @@ def _piqp_sparse(Q, p, G, rhs) -> np.ndarray | None:
     xi = np.array(solver.result.x)
     if not np.isfinite(xi).all() or (m and np.max(G @ xi - rhs) > 1e-9 * max(1.0, float(np.max(np.abs(rhs))))):
         return None
-    return xi
+    return xi, (np.array(solver.result.z_u) if m else np.zeros(0))
 
 
 def _solve_small(i, M, res, CN, gap, HN, held_gap, opts, z, used, memo, ids, col_ids) -> None:

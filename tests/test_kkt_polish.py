@@ -1,0 +1,73 @@
+"""The exact answer of a large sparse component: PIQP names the active rows, one KKT solve makes it exact.
+
+Checked against quadprog's dense active set on random strictly convex QPs, on degenerate vertices
+(more active rows than variables), and on a wrong face, which the check must refuse.
+"""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from hompc.hqp.components import _kkt_polish, _piqp_polished
+from hompc.hqp.level_qp import _quadprog
+
+
+def _random_qp(seed: int, robots: int = 12, duplicates: int = 0):
+    """A level QP shaped like a jam: a 6 x 6 block of ``Q`` per robot, box rows on each
+    coordinate, and rows coupling random pairs of robots; ``p`` pushes most boxes to a vertex."""
+    rng = np.random.default_rng(seed)
+    blocks = []
+    for _ in range(robots):
+        M = rng.normal(size=(8, 6))
+        blocks.append(M.T @ M + 1e-6 * np.eye(6))
+    Q = sp.block_diag(blocks, format="csc")
+    n = 6 * robots
+    p = rng.normal(size=n) * 5
+    box = sp.vstack([sp.identity(n), -sp.identity(n)])
+    pairs = rng.choice(robots, size=(3 * robots, 2))
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    r = np.arange(pairs.shape[0])
+    cols = 6 * pairs[:, :, None] + rng.integers(0, 6, size=(pairs.shape[0], 2, 2))
+    vals = rng.normal(size=(pairs.shape[0], 2, 2))
+    coupling = sp.csr_array(
+        (vals.reshape(r.size, 4).ravel(), (np.repeat(r, 4), cols.reshape(r.size, 4).ravel())), shape=(r.size, n)
+    )
+    G = sp.vstack([box, coupling]).tocsr()
+    rhs = np.concatenate([np.full(2 * n, 0.3), rng.uniform(0.0, 0.2, r.size)])
+    if duplicates:  # repeated rows: a degenerate vertex has more active rows than variables
+        G = sp.vstack([G, G[:duplicates]]).tocsr()
+        rhs = np.concatenate([rhs, rhs[:duplicates]])
+    return Q, p, G, rhs
+
+
+@pytest.mark.parametrize("seed", range(12))
+@pytest.mark.parametrize("duplicates", [0, 40])
+def test_polished_answer_equals_quadprog(seed, duplicates):
+    Q, p, G, rhs = _random_qp(seed, duplicates=duplicates)
+    exact = _quadprog(Q.toarray(), p, G.toarray(), rhs)
+    xi, solver = _piqp_polished(Q, p, G, rhs)
+    assert solver.startswith("piqp (sparse) + ")
+    assert np.max(G @ xi - rhs) <= 1e-9
+    np.testing.assert_allclose(xi, exact, rtol=0, atol=1e-8 * max(1.0, np.abs(exact).max()))
+
+
+def test_a_degenerate_vertex_is_solved_by_the_kkt_step():
+    Q, p, G, rhs = _random_qp(3, duplicates=80)
+    exact = _quadprog(Q.toarray(), p, G.toarray(), rhs)
+    active = int(np.count_nonzero(rhs - G @ exact <= 1e-9))
+    xi, solver = _piqp_polished(Q, p, G, rhs)
+    assert solver == "piqp (sparse) + KKT"
+    assert active > 0
+    np.testing.assert_allclose(xi, exact, atol=1e-8)
+
+
+def test_a_wrong_face_is_refused():
+    """Multipliers that put an inactive row on the face give a point that is not optimal: refused."""
+    Q, p, G, rhs = _random_qp(5)
+    exact = _quadprog(Q.toarray(), p, G.toarray(), rhs)
+    slack = rhs - G @ exact
+    inactive = int(np.argmax(slack))
+    assert slack[inactive] > 1e-3
+    lam = np.zeros(G.shape[0])
+    lam[inactive] = 1.0  # claims the row is active: the face minimiser moves onto it
+    assert _kkt_polish(Q, p, sp.csr_array(G), rhs, exact, lam) is None
