@@ -347,6 +347,7 @@ class HOMPC:
         self._nominal_inputs = [np.tile(u, (nc, 1)) for u in self.initial_inputs]
         self.last_inputs: list[np.ndarray] = [u.copy() for u in self.initial_inputs]
         self.last_result: StepResult | None = None
+        self._warm: dict = {}  # the sparse steps' active rows from the last step (warm start)
 
     # -- one step --------------------------------------------------------------------
     def linearise(self, states, time: float = 0.0) -> LinearisationPoint:
@@ -394,7 +395,9 @@ class HOMPC:
     def solve(self, levels: list[Level], weights: list[float]) -> HierarchicalSolution | WeightedSolution:
         """Solve the levels in the current mode."""
         if self.mode == "hierarchical":
-            return solve_hierarchical(levels, backend=self.backend, sigma=self.sigma, tau=self.tau, split=self.split)
+            return solve_hierarchical(
+                levels, backend=self.backend, sigma=self.sigma, tau=self.tau, split=self.split, warm=self._warm
+            )
         return solve_weighted(levels, weights, backend=self.backend, sigma=self.sigma)
 
     def step(self, states, time: float = 0.0) -> StepResult:

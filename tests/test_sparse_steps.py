@@ -60,12 +60,13 @@ def _swap(n_robots: int, fleet: str = "omni", prune: bool = True):
 
 @pytest.mark.parametrize("n_robots, fleet", [(10, "omni"), (20, "omni"), (10, "mixed")])
 def test_sparse_steps_equal_the_dense_steps_along_a_circle_swap(n_robots, fleet, monkeypatch):
-    """Every fourth step of a 2 s swap: the same per-level results, dense or sparse, pruned or all pairs."""
+    """Every fourth step of a 2 s swap: the same per-level results, dense or sparse, pruned or all
+    pairs, cold or warm-started from the rows active at the last compared step."""
     import hompc.tasks.collision
 
     monkeypatch.setattr(hompc.tasks.collision, "PRUNE_MIN_ROWS", 0)  # prune small fleets too
     mpc, states, collision = _swap(n_robots, fleet)
-    worst, kept = 0.0, []
+    worst, kept, warm, seeded = 0.0, [], {}, 0
     for k in range(40):
         res = mpc.step(states, time=k * mpc.dt)
         if k % 4 == 0:
@@ -75,13 +76,15 @@ def test_sparse_steps_equal_the_dense_steps_along_a_circle_swap(n_robots, fleet,
             everything, _ = mpc.build(res.point)
             collision.prune = True
             dense = solve_hierarchical(everything, sparse=False)
-            for levels in (pruned, everything):
-                sparse = solve_hierarchical(levels, sparse=True)
+            seeded += sum(keys.size for keys in warm.values())
+            for levels, store in ((pruned, None), (everything, None), (pruned, warm)):
+                sparse = solve_hierarchical(levels, sparse=True, warm=store)
                 sparse.check_priority()
                 worst = max(worst, _per_level_gap(sparse, dense))
         states = plant_step(mpc, states, res.inputs)
     assert worst <= 1e-6, worst
     assert any(rows < total for rows, total in kept), "the reach bound left no row out"
+    assert seeded > 0, "no step was warm-started"
 
 
 def test_the_reach_bound_holds_for_random_plans_within_the_limits():
@@ -124,3 +127,43 @@ def test_sparse_steps_report_what_the_dense_steps_report():
     bounds_a, bounds_b = [r.drift_bound for r in a.levels], [r.drift_bound for r in b.levels]
     np.testing.assert_allclose(bounds_a, bounds_b, rtol=1e-6, atol=1e-15)
     a.check_priority()
+
+
+def test_a_large_block_of_a_split_hierarchy_takes_the_sparse_steps(monkeypatch):
+    """A jam that is one block among others (a robot far away that the reach bound leaves apart)
+    is solved by the sparse steps as a whole hierarchy would be, with the dense steps' results."""
+    import hompc.hqp.cascade as cascade_module
+    import hompc.tasks.collision
+
+    monkeypatch.setattr(hompc.tasks.collision, "PRUNE_MIN_ROWS", 0)
+    n_robots = 20
+    rng = np.random.default_rng(1)
+    start = rng.uniform(-1.5, 1.5, size=(n_robots, 2)) * np.array([[1.0, 0.3]])
+    start = np.vstack([start, [[100.0, 100.0]]])  # one robot far from the rest
+    models = [Omnidirectional() for _ in range(n_robots + 1)]
+    levels = [CollisionAvoidance(0.2), Goal(-start), InputMinimisation()]
+    mpc = HOMPC(models, levels, horizon=4, dt=0.05)
+    res = mpc.step([p.copy() for p in start])
+    hierarchy, _ = mpc.build(res.point)
+    made = []
+    real = cascade_module.SparseBlock
+
+    def counting(*args, **kwargs):
+        made.append(args[3] if len(args) > 3 else kwargs.get("cols"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(cascade_module, "SparseBlock", counting)
+    split = solve_hierarchical(hierarchy)
+    monkeypatch.setattr(cascade_module, "SparseBlock", real)
+    dense = solve_hierarchical(hierarchy, sparse=False)
+    assert split.blocks >= 2
+    assert len(made) == 1 and made[0] is not None and made[0].size >= cascade_module.SPARSE_MIN_COLUMNS
+    split.check_priority()
+    assert _per_level_gap(split, dense) <= 1e-6
+
+
+def test_warm_must_be_a_dict():
+    from hompc.errors import TaskError
+
+    with pytest.raises(TaskError, match="warm must be a dict"):
+        solve_hierarchical([Task(A=np.eye(2), b=[1.0, 2.0])], warm=[1, 2])

@@ -31,7 +31,7 @@ from hompc.hqp.block import OneBlock
 from hompc.hqp.reports import HierarchicalSolution, Record, level_reports
 from hompc.hqp.sparse import SparseBlock
 from hompc.hqp.stack import BlockStack
-from hompc.task import as_levels
+from hompc.task import Task, as_levels
 
 SPLIT_MIN_COLUMNS = 48
 """Dense hierarchies with fewer columns are solved whole (the block search would cost more than it saves)."""
@@ -77,6 +77,7 @@ class Options:
     max_hold_tolerance: float
     fast_paths: bool
     levs: list
+    warm: dict | None = None
 
 
 def solve_hierarchical(
@@ -91,6 +92,7 @@ def solve_hierarchical(
     fast_paths: bool = True,
     split: bool | str = "auto",
     sparse: bool | str = "auto",
+    warm: dict | None = None,
 ) -> HierarchicalSolution:
     """Solve a strict-priority hierarchy of tasks, eqs. (4)-(13).
 
@@ -129,6 +131,11 @@ def solve_hierarchical(
             columns and at most ``SPARSE_MAX_DENSITY`` nonzero entries (fleets
             whose robots interact, e.g. collision avoidance between all pairs);
             ``True`` always; ``False`` never. Needs ``fast_paths``.
+        warm: a dict the caller keeps from one call to the next (an MPC keeps one per
+            controller; :class:`hompc.HOMPC` does). The sparse steps remember in it the rows
+            each level's QP found active and start the next call's working sets with the rows
+            of the same pattern (:func:`hompc.hqp.components.row_keys`). Only the order in
+            which rows join changes, not the optimum. ``None``: start cold.
 
     Returns:
         A :class:`HierarchicalSolution` with ``x`` and a per-level report.
@@ -149,16 +156,19 @@ def solve_hierarchical(
         raise TaskError(f"split must be True, False or 'auto', got {split!r}")
     if sparse not in (True, False, "auto"):
         raise TaskError(f"sparse must be True, False or 'auto', got {sparse!r}")
+    if warm is not None and not isinstance(warm, dict):
+        raise TaskError(f"warm must be a dict kept between calls, or None, got {type(warm).__name__}")
     t_start = time.perf_counter()
     stacked = [lev.stacked() for lev in levs]
     n, L = levs[0].n, len(levs)
     blocks = None
     if split is not False:
         blocks = find_blocks(stacked, min_columns=SPLIT_MIN_COLUMNS if split == "auto" else 0)
-    opts = Options(be, be_name, sigma, tau, hold_tolerance, drop_tolerance, max_hold_tolerance, fast_paths, levs)
+    opts = Options(be, be_name, sigma, tau, hold_tolerance, drop_tolerance, max_hold_tolerance, fast_paths, levs, warm)
     out = Record(n, L)
+    use_sparse = fast_paths and sparse is not False
     if blocks is None:
-        if fast_paths and sparse is not False and (sparse is True or _sparse_enough(stacked, n)):
+        if use_sparse and (sparse is True or _sparse_enough(stacked, n)):
             cascade(SparseBlock([(t.A, t.b, t.C, t.d) for t in stacked], opts, out))
         else:
             if not all(type(t.A) is np.ndarray and type(t.C) is np.ndarray for t in stacked):
@@ -167,7 +177,10 @@ def solve_hierarchical(
         n_blocks = 1
     else:
         for group in blocks.groups:
-            if group.size == 1:
+            sub = _sparse_block(stacked, group) if use_sparse and group.size == 1 else None
+            if sub is not None and (sparse is True or _sparse_enough(sub, sub[0].n)):
+                cascade(SparseBlock([(t.A, t.b, t.C, t.d) for t in sub], opts, out, group.cols[0]))
+            elif group.size == 1:
                 cascade(OneBlock([tuple(a[0] for a in lev) for lev in group.levels], group.cols[0], opts, out))
             else:
                 cascade(BlockStack(group, np.arange(group.size), opts, out))
@@ -175,6 +188,24 @@ def solve_hierarchical(
     x = out.x_global[-1].copy()
     total = time.perf_counter() - t_start
     return HierarchicalSolution(x, partial(level_reports, levs, stacked, out), be_name, sigma, tau, total, n_blocks)
+
+
+def _sparse_block(stacked, group) -> list | None:
+    """One large block of a split hierarchy as sparse levels (its rows and columns), or ``None``.
+
+    A jam of robots that collision rows couple is one block among others (the robots the
+    reach bound leaves apart): it takes the sparse steps as a whole hierarchy would.
+    """
+    cols = group.cols[0]
+    if cols.size < SPARSE_MIN_COLUMNS:
+        return None
+    out = []
+    for p, t in enumerate(stacked):
+        rows_A, rows_C = group.rows[2 * p][0], group.rows[2 * p + 1][0]
+        A = sp.csr_array(t.A)[rows_A][:, cols]
+        C = sp.csr_array(t.C)[rows_C][:, cols]
+        out.append(Task._trusted(A, t.b[rows_A], C, t.d[rows_C], t.name))
+    return out
 
 
 def _sparse_enough(stacked, n: int) -> bool:

@@ -24,7 +24,7 @@ from hompc.hqp.level_qp import LevelAnswer, _quadprog, full
 from hompc.qp import level_qp_arrays
 from hompc.task import Task
 
-__all__ = ["SPARSE_ROUNDS", "solve_sparse_level", "components_closed_form", "solve_components"]
+__all__ = ["SPARSE_ROUNDS", "solve_sparse_level", "row_keys", "components_closed_form", "solve_components"]
 
 SPARSE_ROUNDS = 200
 """Rounds of constraint generation in :func:`solve_sparse_level` before every row is put in."""
@@ -46,6 +46,10 @@ def solve_sparse_level(w) -> LevelAnswer:
     whose own limits already hold). Adding rows in that order keeps the components small. The
     end is the same whatever the order, since the loop stops only when no row left out is
     violated; a component whose rows did not change keeps its answer.
+
+    **Warm start** (``opts.warm``, a dict kept across MPC steps): the rows active at the end
+    are remembered under the level, by :func:`row_keys`; the next call seeds the working set
+    with the rows of the same keys. Only the order in which rows join changes, not the end.
     """
     opts, A, b, C, d, x, N, h, k = w.opts, w.A, w.b, w.C, w.d, w.x, w.N, w.h, w.k
     M = A if N is None else (A @ N).tocsr()
@@ -72,12 +76,16 @@ def solve_sparse_level(w) -> LevelAnswer:
     if k == 0:
         lv.add(over, np.zeros(k, dtype=bool), _labels([lv.base, M], nz))
     lv.work_c |= own_x > d
+    keys = lv.warm_start()
     for _ in range(SPARSE_ROUNDS):
         z, labels = lv.round()
         dx = z if N is None else N @ z
-        add_h = ~lv.work_h & lv.movable & (held_x + w.C_all[:h] @ dx > bound + tol * scale)
-        add_c = ~lv.work_c & (own_x + C @ dx > d)
+        held_new = held_x + w.C_all[:h] @ dx
+        own_new = own_x + C @ dx
+        add_h = ~lv.work_h & lv.movable & (held_new > bound + tol * scale)
+        add_c = ~lv.work_c & (own_new > d)
         if not (add_h.any() or add_c.any()):
+            lv.remember(keys, held_new, own_new)
             return LevelAnswer(z, tol, ", ".join(sorted(lv.solvers)), None, dx)
         lv.add(add_h, add_c, labels)
     lv.work_h = lv.movable.copy()
@@ -123,12 +131,62 @@ class _SparseLevel:
         self.solvers |= used
         return z, _labels([self.base, self.M, CN, HN], self.M.shape[1])
 
+    def warm_start(self) -> np.ndarray | None:
+        """Seed the working sets with the rows active in the last call (``opts.warm``); their keys."""
+        warm = self.w.opts.warm
+        if warm is None:
+            return None
+        w = self.w
+        keys = row_keys(w.C_all[: w.h + w.k], w.off)
+        last = warm.get(w.i)
+        if last is not None and last.size:
+            seen = np.isin(keys, last)
+            self.work_h |= seen[: w.h] & self.movable
+            self.work_c |= seen[w.h :]
+        return keys
+
+    def remember(self, keys, held_new: np.ndarray, own_new: np.ndarray) -> None:
+        """Keep the keys of the working rows that are active at the answer (for :meth:`warm_start`)."""
+        if keys is None:
+            return
+        w = self.w
+        near = 1e-9 * self.scale
+        active_h = self.work_h & (held_new >= w.bound_all[: w.h] - near)
+        active_c = self.work_c & (own_new >= w.d - 1e-9 * np.maximum(1.0, np.abs(w.d)))
+        w.opts.warm[w.i] = keys[np.concatenate([active_h, active_c])]
+
     def add(self, add_h, add_c, labels) -> None:
         """Grow the working sets: violated rows inside one component first."""
         add_h = add_h & self.movable
         _local_first(labels, (self.HN, add_h), (self.CN, add_c))
         self.work_h |= add_h
         self.work_c |= add_c
+
+
+_KEY_WEIGHTS = np.random.default_rng(20250101).integers(1, 2**62, size=4096, dtype=np.int64)
+
+
+def row_keys(C, off) -> np.ndarray:
+    """A key per row of ``C`` (sparse, CSR) that names the row from one MPC step to the next.
+
+    The key hashes the row's columns, the signs of its entries and the level it came from
+    (``off``: the first row of each level). Columns and signs are what stays when the
+    linearisation moves: a collision row keeps the position columns of its pair and step, a
+    rate limit its two inputs and its side. Equal keys for different rows only make a warm
+    start less apt; the answer does not depend on it.
+    """
+    C = sp.csr_array(C)
+    m = C.shape[0]
+    if m == 0:
+        return np.zeros(0, dtype=np.int64)
+    weights = _KEY_WEIGHTS[C.indices % _KEY_WEIGHTS.size] * (C.indices // _KEY_WEIGHTS.size + 1)
+    signed = weights * np.where(C.data > 0, 1, 3)
+    keys = np.zeros(m, dtype=np.int64)
+    rows = np.flatnonzero(np.diff(C.indptr))
+    if rows.size:
+        keys[rows] = np.add.reduceat(signed, C.indptr[rows])
+    level = np.searchsorted(np.asarray(off), np.arange(m), side="right") - 1
+    return keys + level * 1000003
 
 
 def _pattern(N, nz: int):
@@ -362,57 +420,77 @@ KKT_DELTA = 1e-10
 """Regulariser of the KKT solve in :func:`_kkt_polish` (rows of ``W`` may be linearly dependent)."""
 
 
+KKT_TRIES = 3
+"""Faces tried by :func:`_kkt_polish` from each start, rows the last try violated joining."""
+
+
 def _kkt_polish(Q, p, G, rhs, xi: np.ndarray, lam: np.ndarray) -> np.ndarray | None:
     """The minimiser of ``1/2 xi^T Q xi + p^T xi`` with the rows ``W`` of ``G xi <= rhs`` active.
 
-    ``xi`` and ``lam`` are PIQP's answer and multipliers. ``W`` are the rows whose multiplier
-    exceeds their slack ``rhs - G xi`` (at an interior point's end one of the two is about
-    zero) and ``1e-6`` of the largest; if that face fails the check below, the rows with a
-    smaller multiplier (weakly active: both about zero) join and the face is tried once more.
+    ``xi`` and ``lam`` are PIQP's answer and multipliers. ``W`` starts as the rows whose
+    multiplier exceeds their slack ``rhs - G xi`` (at an interior point's end one of the two
+    is about zero) and ``1e-6`` of the largest multiplier. Rows the face's minimiser violates
+    join ``W`` and the face is solved again (``KKT_TRIES`` times); if that fails, the rows with a
+    smaller multiplier (weakly active: both about zero) join and the search starts once more.
 
-    Each try is one sparse LU of the quasi-definite ``[[Q, G_W^T], [G_W, -delta I]]`` and three
-    steps of iterative refinement on the exact system (``delta = KKT_DELTA``: a degenerate
-    vertex has more active rows than free directions). The answer is returned only if it is
-    the optimum of the whole QP to round-off: every row holds (``1e-9`` relative), and with
-    PIQP's multipliers ``lam >= 0`` on ``W`` the gradient ``Q xi + p + G_W^T lam`` vanishes
-    (``1e-7`` relative to ``p``).
+    The answer is returned only if it is the optimum of the whole QP to round-off: every row
+    holds (``1e-12`` relative), and some multipliers ``>= 0`` on ``W`` make the gradient
+    vanish: the KKT solve's own (``>= -1e-9`` of the largest), or PIQP's (the gradient
+    ``Q xi + p + G_W^T lam`` below ``1e-7`` relative to ``p``). A QP with ``Q`` positive
+    definite has one minimiser on each face, so a face that passes gives the optimum.
     """
     slack = rhs - G @ xi
     top = max(1.0, float(lam.max()))
     strong = lam > np.maximum(slack, 1e-6 * top)
     weak = lam > np.maximum(slack, 1e-12 * top)
     for W in (strong, weak) if (weak & ~strong).any() else (strong,):
-        out = _kkt_face(Q, p, G, rhs, lam, np.flatnonzero(W))
-        if out is not None:
-            return out
+        W = W.copy()
+        for _ in range(KKT_TRIES):
+            out, over = _kkt_face(Q, p, G, rhs, lam, W)
+            if out is not None:
+                return out
+            if over is None or not over.any():
+                break
+            W |= over
     return None
 
 
-def _kkt_face(Q, p, G, rhs, lam, W: np.ndarray) -> np.ndarray | None:
-    """One try of :func:`_kkt_polish` with the face ``W`` (row indices)."""
+def _kkt_face(Q, p, G, rhs, lam, W: np.ndarray):
+    """One try of :func:`_kkt_polish` with the face ``W`` (boolean mask of rows).
+
+    One sparse LU of the quasi-definite ``[[Q, G_W^T], [G_W, -delta I]]`` and three steps of
+    iterative refinement on the exact system (``delta = KKT_DELTA``: a degenerate vertex has
+    more active rows than free directions). Returns ``(xi, None)`` if it passes the check of
+    :func:`_kkt_polish`, else ``(None, the rows it violates)`` (``None`` if it failed otherwise).
+    """
     import scipy.sparse.linalg as spl
 
-    n, m = Q.shape[0], W.size
-    GW = G[W]
+    rows = np.flatnonzero(W)
+    n, m = Q.shape[0], rows.size
+    GW = G[rows]
     K0 = sp.bmat([[sp.csc_array(Q), GW.T], [GW, None]], format="csc")
     K = (K0 - sp.block_diag([sp.csc_array((n, n)), KKT_DELTA * sp.identity(m)])).tocsc()
-    b = np.concatenate([-p, rhs[W]])
+    b = np.concatenate([-p, rhs[rows]])
     try:
         lu = spl.splu(K)
     except RuntimeError:  # exactly singular: let quadprog decide
-        return None
+        return None, None
     sol = lu.solve(b)
     for _ in range(3):
         sol = sol + lu.solve(b - K0 @ sol)
-    xi = sol[:n]
-    if not np.isfinite(xi).all():
-        return None
-    if np.max(G @ xi - rhs) > 1e-9 * max(1.0, float(np.max(np.abs(rhs)))):
-        return None
-    grad = Q @ xi + p + GW.T @ lam[W]
-    if np.max(np.abs(grad)) > 1e-7 * max(1.0, float(np.max(np.abs(p)))):
-        return None
-    return xi
+    if not np.isfinite(sol).all():
+        return None, None
+    xi, mult = sol[:n], sol[n:]
+    over = G @ xi - rhs > 1e-12 * np.maximum(1.0, np.abs(rhs))
+    over[rows] = False
+    if over.any():
+        return None, over
+    if m == 0 or mult.min() >= -1e-9 * max(1.0, float(np.abs(mult).max())):
+        return xi, None
+    grad = Q @ xi + p + GW.T @ lam[rows]
+    if np.max(np.abs(grad)) <= 1e-7 * max(1.0, float(np.max(np.abs(p)))):
+        return xi, None
+    return None, None
 
 
 def _polish(Q: np.ndarray, p, G, rhs, active: np.ndarray, rounds: int = 20) -> np.ndarray | None:

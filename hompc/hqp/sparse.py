@@ -45,9 +45,9 @@ class SparseBlock(OneBlock):
     that no longer touches a free variable cannot move, so every other row passes without it).
     """
 
-    def __init__(self, levels, opts, out) -> None:
+    def __init__(self, levels, opts, out, cols=None) -> None:
         self.levels = [(as_csr(A), b, as_csr(C), d) for A, b, C, d in levels]
-        self.cols, self.opts, self.out = None, opts, out
+        self.cols, self.opts, self.out = cols, opts, out
         self.n_levels = len(levels)
         self.nb = levels[0][0].shape[1]
         self.x = np.zeros(self.nb)
@@ -95,7 +95,7 @@ class SparseBlock(OneBlock):
             over = over[self.touching(over)]  # a dropped row is not checked: it cannot move
         if over.size:
             worst = int(over[np.argmax(excess[over] - allowed[over])])
-            priority_lost(self.i, worst, excess[worst], allowed[worst], self.held_of, None, self.opts)
+            priority_lost(self.i, worst, excess[worst], allowed[worst], self.held_of, self.cols, self.opts)
 
     def restrict_null_space(self) -> None:
         """Eqs. (5)-(7) by the independent blocks of ``A_p N_{p-1}``; ``N`` stays sparse."""
