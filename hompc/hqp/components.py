@@ -18,11 +18,9 @@ import numpy as np
 import scipy.sparse as sp
 
 from hompc.backends.quadprog_backend import QuadprogBackend
-from hompc.blocks import find_blocks
 from hompc.hqp.held import hold_scale
 from hompc.hqp.level_qp import LevelAnswer, _quadprog, full
 from hompc.qp import level_qp_arrays
-from hompc.task import Task
 
 __all__ = ["SPARSE_ROUNDS", "solve_sparse_level", "row_keys", "components_closed_form", "solve_components"]
 
@@ -195,20 +193,75 @@ def _pattern(N, nz: int):
 
 
 def _labels(mats, nz: int) -> np.ndarray:
-    """Connected components of the coordinates ``z`` that some row of ``mats`` joins, (nz,)."""
+    """Connected components of the coordinates ``z`` that some row of ``mats`` joins, (nz,).
+
+    Each row joins its columns: an edge from its first column to each of its columns. The
+    labels number the components in the order of their lowest coordinate.
+    """
     from scipy.sparse.csgraph import connected_components
 
-    P = sp.vstack([abs(as_pattern(M)) for M in mats if M.shape[0]], format="csr") if mats else None
-    if P is None or P.nnz == 0:
+    heads, tails = [], []
+    for M in mats:
+        if M.shape[0] == 0:
+            continue
+        M = sp.csr_array(M)
+        counts = np.diff(M.indptr)
+        has = counts > 0
+        heads.append(np.repeat(M.indices[M.indptr[:-1][has]], counts[has]))
+        tails.append(M.indices)
+    if not heads or not sum(h.size for h in heads):
         return np.arange(nz)
-    return connected_components(P.T @ P, directed=False)[1]
+    heads, tails = np.concatenate(heads), np.concatenate(tails)
+    graph = sp.csr_array((np.ones(heads.size), (heads, tails)), shape=(nz, nz))
+    return connected_components(graph, directed=False)[1]
 
 
-def as_pattern(M):
-    """A sparse matrix with the nonzero pattern of ``M`` (entries 1; its own index arrays, so that
-    sorting them cannot reorder ``M``'s behind its values)."""
-    M = sp.csr_array(M)
-    return sp.csr_array((np.ones(M.nnz), M.indices.copy(), M.indptr.copy()), shape=M.shape)
+class _Parts:
+    """The components ``wanted`` of ``labels`` (coordinates ``z``), and matrices cut into them.
+
+    ``cols[c]`` are the coordinates of the ``c``-th wanted component, increasing;
+    :meth:`split` gives the rows of a matrix that lie in each component and the dense block of
+    each. Every row must lie inside one component (``labels`` come from these rows).
+    """
+
+    def __init__(self, labels: np.ndarray, wanted: np.ndarray) -> None:
+        self.index = np.full(int(labels.max()) + 1, -1)
+        self.index[wanted] = np.arange(wanted.size)
+        self.col_part = self.index[labels]  # per coordinate: its wanted component, or -1
+        inside = np.flatnonzero(self.col_part >= 0)
+        order = inside[np.argsort(self.col_part[inside], kind="stable")]
+        self.width = np.bincount(self.col_part[inside], minlength=wanted.size)
+        starts = np.concatenate([[0], np.cumsum(self.width)])
+        self.cols = [order[starts[c] : starts[c + 1]] for c in range(wanted.size)]
+        self.local = np.zeros(labels.size, dtype=np.int64)
+        self.local[order] = np.arange(order.size) - starts[self.col_part[order]]
+
+    def split(self, X):
+        """``(rows, blocks)``: per component, the row indices of ``X`` in it and their dense block."""
+        X = sp.csr_array(X)
+        m, K = X.shape[0], self.width.size
+        counts = np.diff(X.indptr)
+        part = np.full(m, -1)
+        has = counts > 0
+        part[has] = self.col_part[X.indices[X.indptr[:-1][has]]]
+        sel = np.flatnonzero(part >= 0)
+        rows_sorted = sel[np.argsort(part[sel], kind="stable")]
+        height = np.bincount(part[sel], minlength=K)
+        starts = np.concatenate([[0], np.cumsum(height)])
+        local_row = np.zeros(m, dtype=np.int64)
+        local_row[rows_sorted] = np.arange(rows_sorted.size) - starts[part[rows_sorted]]
+        offset = np.concatenate([[0], np.cumsum(height * self.width)])
+        entry_row = np.repeat(np.arange(m), counts)
+        entry_part = part[entry_row]
+        keep = entry_part >= 0
+        ep, er, ec = entry_part[keep], entry_row[keep], X.indices[keep]
+        flat_index = offset[ep] + local_row[er] * self.width[ep] + self.local[ec]
+        flat = np.zeros(int(offset[-1]))
+        if flat_index.size:
+            flat += np.bincount(flat_index, weights=X.data[keep], minlength=flat.size)
+        rows = [rows_sorted[starts[c] : starts[c + 1]] for c in range(K)]
+        blocks = [flat[offset[c] : offset[c + 1]].reshape(height[c], self.width[c]) for c in range(K)]
+        return rows, blocks
 
 
 def _local_first(labels: np.ndarray, *pairs) -> None:
@@ -234,10 +287,6 @@ def _local_first(labels: np.ndarray, *pairs) -> None:
             add[rows[~local]] = False
 
 
-def _empty_rows(nz: int):
-    return sp.csr_array((0, nz)), np.zeros(0)
-
-
 def components_closed_form(M, res: np.ndarray, sigma: float, tau: float):
     """Closed form and null space of an equality level ``min ||M z + res||^2 + sigma ||z||^2``, by blocks.
 
@@ -253,30 +302,32 @@ def components_closed_form(M, res: np.ndarray, sigma: float, tau: float):
     z = np.zeros(nz)
     if M.shape[0] == 0 or M.nnz == 0:
         return z, (sp.identity(nz, format="csr"), 0)
-    empty_C, empty_d = _empty_rows(nz)
-    blocks = find_blocks([Task._trusted(M, -res, empty_C, empty_d, "")])
-    if blocks is None:
-        groups = [(np.arange(nz)[None], M.toarray()[None], res[None])]
-    else:
-        groups = [(g.cols, g.levels[0][0], -g.levels[0][1]) for g in blocks.groups]
+    labels = _labels([M], nz)
+    parts = _Parts(labels, np.arange(int(labels.max()) + 1))
+    rows, blocks = parts.split(M)
+    shapes: dict = {}
+    for c, block in enumerate(blocks):
+        shapes.setdefault(block.shape, []).append(c)
     rows_V, cols_V, vals_V = [], [], []
     rank = 0
     width = 0
-    for cols, Ms, rs in groups:
-        B, m_b, n_b = Ms.shape
+    for (m_b, n_b), members in shapes.items():
+        cols = np.stack([parts.cols[c] for c in members])
         if m_b == 0:  # columns no row touches: z = 0, free
             rows_V.append(cols.ravel())
             cols_V.append(width + np.arange(cols.size))
             vals_V.append(np.ones(cols.size))
             width += cols.size
             continue
+        Ms = np.stack([blocks[c] for c in members])
+        rs = np.stack([res[rows[c]] for c in members])
         U, s, Vt = np.linalg.svd(Ms, full_matrices=True)
         q = s.shape[1]
         coef = (s / (s * s + sigma)) * np.einsum("bmq,bm->bq", U[:, :, :q], rs)
         z[cols] = -np.einsum("bqz,bq->bz", Vt[:, :q, :], coef)
         ranks = np.count_nonzero(s > tau, axis=1)
         rank += int(ranks.sum())
-        for j in range(B):
+        for j in range(len(members)):
             basis = Vt[j, ranks[j] :, :].T  # (n_b, n_b - r_j)
             f = basis.shape[1]
             if f == 0:
@@ -305,11 +356,11 @@ def solve_components(i, M, res, CN, gap, HN, held_gap, opts, memo=None, ids=None
 
     ``min 1/2 ||M z + res||^2 + sigma/2 ||z||^2 + 1/2 ||mu||^2`` s.t. ``CN z - mu <= gap``,
     ``mu >= 0``, ``HN z <= held_gap``. Coordinates that no row couples are separate QPs. Each
-    is eqs. (9)-(12) by :func:`hompc.qp.level_qp_arrays`: a small component (dense, components
-    of equal shape stacked) by quadprog; a large one (``SPARSE_QP_MIN_COLUMNS`` coordinates or
-    more: robots in contact, a jam) sparse, by PIQP's sparse interior point, whose active rows
-    quadprog then solves exactly (``_piqp_polished``). If the solvers refuse, the full QP
-    of that component goes through the backend with the retry ladder (:func:`hompc.hqp.level_qp.full`).
+    is eqs. (9)-(12) by :func:`hompc.qp.level_qp_arrays`: a small component dense, by
+    quadprog; a large one (``SPARSE_QP_MIN_COLUMNS`` coordinates or more: robots in contact,
+    a jam) sparse, by PIQP's sparse interior point, made exact by :func:`_piqp_polished`. If
+    the solvers refuse, the full QP of that component goes through the backend with the retry
+    ladder (:func:`hompc.hqp.level_qp.full`).
 
     ``memo`` (a dict) keeps each component's answer under its columns and the row ids ``ids =
     (own row ids, held row ids)``: a component met again with the same rows keeps its answer.
@@ -321,24 +372,12 @@ def solve_components(i, M, res, CN, gap, HN, held_gap, opts, memo=None, ids=None
     used = set()
     labels = _labels([M, CN, HN], nz)
     sizes = np.bincount(labels)
-    big = np.flatnonzero(sizes >= SPARSE_QP_MIN_COLUMNS)
-    if big.size:
-        is_big = np.isin(labels, big)
-        for c in big:
-            cols = np.flatnonzero(labels == c)
-            _solve_big(i, M, res, CN, gap, HN, held_gap, opts, cols, z, used, memo, ids)
-        small_cols = np.flatnonzero(~is_big)
-        if not small_cols.size:
-            return z, used
-        sub = [_rows_on(X, small_cols) for X in (M, CN, HN)]
-        (Ms, rm), (Cs_, rc), (Hs_, rh) = sub
-        res_s, gap_s, hg_s = res[rm], gap[rc], held_gap[rh]
-        ids_s = None if ids is None else (ids[0][rc], ids[1][rh])
-        zs = np.zeros(small_cols.size)
-        _solve_small(i, Ms, res_s, Cs_, gap_s, Hs_, hg_s, opts, zs, used, memo, ids_s, small_cols)
-        z[small_cols] = zs
-        return z, used
-    _solve_small(i, M, res, CN, gap, HN, held_gap, opts, z, used, memo, ids, np.arange(nz))
+    for c in np.flatnonzero(sizes >= SPARSE_QP_MIN_COLUMNS):
+        cols = np.flatnonzero(labels == c)
+        _solve_big(i, M, res, CN, gap, HN, held_gap, opts, cols, z, used, memo, ids)
+    small = np.flatnonzero(sizes < SPARSE_QP_MIN_COLUMNS)
+    if small.size:
+        _solve_small(i, M, res, CN, gap, HN, held_gap, opts, z, used, memo, ids, _Parts(labels, small))
     return z, used
 
 
@@ -537,53 +576,47 @@ def _piqp_sparse(Q, p, G, rhs) -> tuple[np.ndarray, np.ndarray] | None:
     return xi, (np.array(solver.result.z_u) if m else np.zeros(0))
 
 
-def _solve_small(i, M, res, CN, gap, HN, held_gap, opts, z, used, memo, ids, col_ids) -> None:
-    """Small components: gathered dense and stacked by shape (:func:`hompc.blocks.find_blocks`), quadprog each."""
-    nz = M.shape[1]
-    tasks = [
-        Task._trusted(sp.csr_array(M), -res, sp.csr_array(CN), gap, "level"),
-        Task._trusted(sp.csr_array((0, nz)), np.zeros(0), sp.csr_array(HN), held_gap, "held"),
-    ]
-    blocks = find_blocks(tasks)
-    if blocks is None:
-        dense = [(t.A.toarray()[None], t.b[None], t.C.toarray()[None], t.d[None]) for t in tasks]
-        groups = [(np.arange(nz)[None], dense, None)]
-    else:
-        groups = [(g.cols, g.levels, g.rows) for g in blocks.groups]
-    for cols, (own, held), rows in groups:
-        As, bs, Cs, ds = own
-        Hs, hs = held[2], held[3]
-        B, nb = cols.shape
-        k = Cs.shape[1]
-        if As.shape[1] == 0 and k == 0 and Hs.shape[1] == 0:
+def _solve_small(i, M, res, CN, gap, HN, held_gap, opts, z, used, memo, ids, parts: _Parts) -> None:
+    """The small components ``parts``: each one's rows cut out dense (:class:`_Parts`), quadprog each.
+
+    A component met before with the same rows (``memo``) keeps its answer; one without rows
+    keeps ``z = 0``.
+    """
+    (rows_m, blocks_m), (rows_c, blocks_c), (rows_h, blocks_h) = (parts.split(X) for X in (M, CN, HN))
+    by_quadprog = type(opts.be) is QuadprogBackend
+    for c, cols in enumerate(parts.cols):
+        rm, rc, rh = rows_m[c], rows_c[c], rows_h[c]
+        if not (rm.size or rc.size or rh.size):
             continue  # no row touches these columns: z = 0 is their optimum
-        keys = [None] * B
+        key = None
         if memo is not None and ids is not None:
-            own_ids, held_ids = ids
-            if rows is None:
-                rows = [None, np.arange(own_ids.size)[None], None, np.arange(held_ids.size)[None]]
-            keys = [
-                (col_ids[cols[j]].tobytes(), own_ids[rows[1][j]].tobytes(), held_ids[rows[3][j]].tobytes())
-                for j in range(B)
-            ]
-        todo = [j for j in range(B) if keys[j] is None or keys[j] not in memo]
-        for j in range(B):
-            if j not in todo:
-                z[cols[j]] = memo[keys[j]]
-        if not todo:
-            continue
-        Q, p, G, rhs = level_qp_arrays(As, -bs, Cs, ds, Hs, hs, opts.sigma)
-        Q = 0.5 * (Q + np.swapaxes(Q, 1, 2))
-        for j in todo:
-            xi = _quadprog(Q[j], p[j], G[j], rhs[j]) if type(opts.be) is QuadprogBackend else None
-            if xi is not None and np.isfinite(xi).all():
-                zj, solver = xi[:nb], "quadprog"
-            else:
-                keep = np.ones(hs.shape[1], bool)
-                zj, _tol, solver = full(
-                    i, As[j], bs[j], Cs[j], ds[j], np.zeros(nb), np.eye(nb), Hs[j], hs[j], keep, opts
-                )
-            z[cols[j]] = zj
-            used.add(solver)
-            if keys[j] is not None:
-                memo[keys[j]] = zj
+            key = (cols.tobytes(), ids[0][rc].tobytes(), ids[1][rh].tobytes())
+            if key in memo:
+                z[cols] = memo[key]
+                continue
+        nb = cols.size
+        Q, p, G, rhs = level_qp_arrays(
+            blocks_m[c], res[rm], blocks_c[c], gap[rc], blocks_h[c], held_gap[rh], opts.sigma
+        )
+        xi = _quadprog(0.5 * (Q + Q.T), p, G, rhs) if by_quadprog else None
+        if xi is not None and np.isfinite(xi).all():
+            zc, solver = xi[:nb], "quadprog"
+        else:
+            keep = np.ones(rh.size, bool)
+            zc, _tol, solver = full(
+                i,
+                blocks_m[c],
+                -res[rm],
+                blocks_c[c],
+                gap[rc],
+                np.zeros(nb),
+                np.eye(nb),
+                blocks_h[c],
+                held_gap[rh],
+                keep,
+                opts,
+            )
+        z[cols] = zc
+        used.add(solver)
+        if key is not None:
+            memo[key] = zc
