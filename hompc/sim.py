@@ -26,13 +26,23 @@ from dataclasses import dataclass, field
 import numpy as np
 from tqdm import tqdm
 
-from hompc.errors import TaskError
+from hompc.errors import SolverError, TaskError
 from hompc.linearisation import check_states
 from hompc.mpc import HOMPC, as_task_levels, find_task, move_above, move_into
 from hompc.tasks.base import FleetTask
 from hompc.tasks.goal import Goal
 
-__all__ = ["EventRecord", "Event", "At", "PriorityChange", "Battery", "SimulationResult", "simulate", "plant_step"]
+__all__ = [
+    "EventRecord",
+    "Event",
+    "At",
+    "PriorityChange",
+    "PriorityCheck",
+    "Battery",
+    "SimulationResult",
+    "simulate",
+    "plant_step",
+]
 
 
 @dataclass
@@ -115,6 +125,35 @@ class PriorityChange(At):
         for r in recs:
             r.kind = "priority"
         return recs
+
+
+class PriorityCheck(Event):
+    """Check strict priority after every step: :meth:`hompc.HierarchicalSolution.check_priority`.
+
+    The check runs outside the timed step. A step that fails it is recorded (kind
+    ``"priority"``, with the solver's message) and the run goes on; the signal
+    ``priority_ok`` (T,) is 1 where the check passed, 0 where it failed, NaN where the step
+    was not hierarchical (weighted mode has no priorities to check).
+    """
+
+    def start(self, mpc, states, t0) -> None:
+        self.ok: list[float] = []
+
+    def after_step(self, t, dt, states, inputs, new_states, mpc) -> list[EventRecord]:
+        solution = mpc.last_result.solution if mpc.last_result is not None else None
+        if not hasattr(solution, "check_priority"):
+            self.ok.append(float("nan"))
+            return []
+        try:
+            solution.check_priority()
+        except SolverError as exc:
+            self.ok.append(0.0)
+            return [EventRecord(t, "priority", f"check_priority failed: {exc}")]
+        self.ok.append(1.0)
+        return []
+
+    def signals(self) -> dict[str, np.ndarray]:
+        return {"priority_ok": np.asarray(self.ok, dtype=float)}
 
 
 class Battery(Event):

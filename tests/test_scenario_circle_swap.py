@@ -123,6 +123,15 @@ def test_kpis_and_timing_cover_every_step(swaps):
     assert t["peak_rss_mb"] > 10
 
 
+def test_strict_priority_is_checked_and_holds_on_every_step(swaps):
+    """check_priority() runs after every step of a hierarchical swap (outside the timed step) and passes."""
+    for res in swaps.values():
+        ok = res.sim.signals["priority_ok"]
+        assert ok.shape == (res.sim.n_steps,) and np.all(ok == 1.0)
+        assert res.kpis["priority_checked_steps"] == res.sim.n_steps
+        assert res.kpis["priority_failed_steps"] == 0
+
+
 def test_without_terminal_rest_robots_come_closer_than_the_safety_distance():
     """The issue's hierarchy (no terminal rest) lets ten omni robots come below 0.45 m: the remedy is needed."""
     res = run(n_robots=10, terminal_rest=False, goal_order="shared", duration_s=2.0)

@@ -170,3 +170,29 @@ def test_two_charging_robots_both_return_to_the_shared_charging_level():
     assert {("battery low", 0), ("battery low", 1), ("battery full", 0), ("battery full", 1)} <= set(kinds)
     assert len(res.level_names[-1]) == 6
     assert set(res.level_names[-1][-1].split("+")) == {"charge 0", "charge 1", "charge 2"}
+
+
+def test_priority_check_records_a_failing_step_and_the_run_goes_on(monkeypatch):
+    """PriorityCheck calls check_priority after every step; a failure is an event, not a stop."""
+    from hompc.errors import SolverError
+    from hompc.hqp.reports import HierarchicalSolution
+    from hompc.sim import PriorityCheck
+
+    fleet, states, goals = _five_mixed()
+    mpc = HOMPC(fleet, [CollisionAvoidance(0.5), Goal(goals), InputMinimisation()])
+    calls = []
+    real = HierarchicalSolution.check_priority
+
+    def flaky(self, slack=1e-12):
+        calls.append(1)
+        if len(calls) == 3:
+            raise SolverError("made up for the test", level=1)
+        return real(self, slack)
+
+    monkeypatch.setattr(HierarchicalSolution, "check_priority", flaky)
+    res = simulate(mpc, states, 0.5, events=[PriorityCheck()], progress=False)
+    ok = res.signals["priority_ok"]
+    assert len(calls) == res.n_steps == ok.size == 5
+    assert ok.tolist() == [1.0, 1.0, 0.0, 1.0, 1.0]
+    failed = [e for e in res.events if e.kind == "priority"]
+    assert len(failed) == 1 and "made up for the test" in failed[0].message

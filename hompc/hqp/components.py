@@ -462,6 +462,12 @@ KKT_DELTA = 1e-10
 KKT_TRIES = 3
 """Faces tried by :func:`_kkt_polish` from each start, rows the last try violated joining."""
 
+KKT_HOLD = 1e-9
+"""Every row must hold on the face's minimiser to this (relative to ``max(1, |rhs|)``), as held rows do."""
+
+KKT_NEAR = 1e-6
+"""A face whose multipliers are not all nonnegative is still taken within this of PIQP's answer (relative)."""
+
 
 def _kkt_polish(Q, p, G, rhs, xi: np.ndarray, lam: np.ndarray) -> np.ndarray | None:
     """The minimiser of ``1/2 xi^T Q xi + p^T xi`` with the rows ``W`` of ``G xi <= rhs`` active.
@@ -472,11 +478,12 @@ def _kkt_polish(Q, p, G, rhs, xi: np.ndarray, lam: np.ndarray) -> np.ndarray | N
     join ``W`` and the face is solved again (``KKT_TRIES`` times); if that fails, the rows with a
     smaller multiplier (weakly active: both about zero) join and the search starts once more.
 
-    The answer is returned only if it is the optimum of the whole QP to round-off: every row
-    holds (``1e-12`` relative), and some multipliers ``>= 0`` on ``W`` make the gradient
-    vanish: the KKT solve's own (``>= -1e-9`` of the largest), or PIQP's (the gradient
-    ``Q xi + p + G_W^T lam`` below ``1e-7`` relative to ``p``). A QP with ``Q`` positive
-    definite has one minimiser on each face, so a face that passes gives the optimum.
+    The answer is returned only if every row holds on it (``KKT_HOLD``, relative) and either
+    the KKT solve's own multipliers are nonnegative (``>= -1e-9`` of the largest): a QP with
+    ``Q`` positive definite has one minimiser on each face, so that face gives the optimum,
+    exactly; or, at a degenerate vertex (more active rows than free directions, multipliers not
+    unique, the solve's own ones of mixed sign), it lies within ``KKT_NEAR`` (relative) of
+    PIQP's answer, which PIQP certified to its tolerance ``SPARSE_QP_EPS``.
     """
     slack = rhs - G @ xi
     top = max(1.0, float(lam.max()))
@@ -485,7 +492,7 @@ def _kkt_polish(Q, p, G, rhs, xi: np.ndarray, lam: np.ndarray) -> np.ndarray | N
     for W in (strong, weak) if (weak & ~strong).any() else (strong,):
         W = W.copy()
         for _ in range(KKT_TRIES):
-            out, over = _kkt_face(Q, p, G, rhs, lam, W)
+            out, over = _kkt_face(Q, p, G, rhs, W, xi)
             if out is not None:
                 return out
             if over is None or not over.any():
@@ -494,13 +501,14 @@ def _kkt_polish(Q, p, G, rhs, xi: np.ndarray, lam: np.ndarray) -> np.ndarray | N
     return None
 
 
-def _kkt_face(Q, p, G, rhs, lam, W: np.ndarray):
+def _kkt_face(Q, p, G, rhs, W: np.ndarray, start: np.ndarray):
     """One try of :func:`_kkt_polish` with the face ``W`` (boolean mask of rows).
 
     One sparse LU of the quasi-definite ``[[Q, G_W^T], [G_W, -delta I]]`` and three steps of
     iterative refinement on the exact system (``delta = KKT_DELTA``: a degenerate vertex has
     more active rows than free directions). Returns ``(xi, None)`` if it passes the check of
-    :func:`_kkt_polish`, else ``(None, the rows it violates)`` (``None`` if it failed otherwise).
+    :func:`_kkt_polish`, else ``(None, the rows outside W it violates)`` (``None`` if there are
+    none: a face whose own rows do not hold, or a failed solve).
     """
     import scipy.sparse.linalg as spl
 
@@ -520,14 +528,12 @@ def _kkt_face(Q, p, G, rhs, lam, W: np.ndarray):
     if not np.isfinite(sol).all():
         return None, None
     xi, mult = sol[:n], sol[n:]
-    over = G @ xi - rhs > 1e-12 * np.maximum(1.0, np.abs(rhs))
-    over[rows] = False
-    if over.any():
-        return None, over
+    over = G @ xi - rhs > KKT_HOLD * np.maximum(1.0, np.abs(rhs))
+    if over.any():  # rows of W count too: dependent rows may not hold exactly on the face
+        return None, (over & ~W if (over & ~W).any() else None)
     if m == 0 or mult.min() >= -1e-9 * max(1.0, float(np.abs(mult).max())):
         return xi, None
-    grad = Q @ xi + p + GW.T @ lam[rows]
-    if np.max(np.abs(grad)) <= 1e-7 * max(1.0, float(np.max(np.abs(p)))):
+    if np.max(np.abs(xi - start)) <= KKT_NEAR * max(1.0, float(np.max(np.abs(start)))):
         return xi, None
     return None, None
 

@@ -138,7 +138,7 @@ from hompc.models import Omnidirectional, RobotModel, Unicycle
 from hompc.mpc import HOMPC, TaskLevel
 from hompc.scenarios import register
 from hompc.scenarios.base import METHOD, Option, Scenario, ScenarioResult
-from hompc.sim import SimulationResult, simulate
+from hompc.sim import PriorityCheck, SimulationResult, simulate
 from hompc.tasks import CollisionAvoidance, Goal, InputMinimisation
 from hompc.tasks.motion import GoalHeading, TerminalRest
 
@@ -479,6 +479,10 @@ def kpis(sim: SimulationResult, p: Parameters) -> dict:
         _, D = sim.pair_distances()
         out["min_inter_robot_distance_m"] = float(D.min())
         out["initial_min_inter_robot_distance_m"] = float(D[0].min())
+    ok = sim.signals.get("priority_ok")
+    if ok is not None:
+        out["priority_checked_steps"] = int(np.count_nonzero(np.isfinite(ok)))
+        out["priority_failed_steps"] = int(np.count_nonzero(ok == 0))
     slack = collision_slack(sim)
     out["max_collision_slack"] = float(np.nanmax(slack)) if slack.size else 0.0
     out["steps_with_collision_slack"] = int(np.count_nonzero(slack > 1e-6))
@@ -515,7 +519,10 @@ def run(method: str = "hierarchical", kappa: float = 10.0, progress: bool = Fals
     """Run the swap; ``overrides`` replace fields of :class:`Parameters` (``n_robots=10``, ``fleet="mixed"``, ...)."""
     p = Parameters(**overrides)
     mpc, tasks = build(method, kappa, p)
-    sim = simulate(mpc, initial_states(p, list(mpc.fleet)), p.duration, substeps=p.substeps, progress=progress)
+    check = [PriorityCheck()] if method == "hierarchical" else []
+    sim = simulate(
+        mpc, initial_states(p, list(mpc.fleet)), p.duration, substeps=p.substeps, events=check, progress=progress
+    )
     sim.signals["collision_slack"] = collision_slack(sim)
     options = {
         "method": method,
