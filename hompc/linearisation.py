@@ -28,7 +28,7 @@ import numpy as np
 
 from hompc.errors import TaskError
 from hompc.layout import Layout
-from hompc.models import RobotModel
+from hompc.models import DenseEvaluator, RobotModel
 
 __all__ = ["GroupPoint", "Lookahead", "LinearisationPoint", "Plan", "position_reach"]
 
@@ -317,8 +317,7 @@ def _linearise(model: RobotModel, kind: str, states: np.ndarray, inputs: np.ndar
     cls = type(model)
     if getattr(cls, method) is not getattr(RobotModel, method) or cls._unpack is not RobotModel._unpack:
         return getattr(model, method)(states, inputs, dt)
-    m, nc, nu = inputs.shape
-    ns = model.n_states
+    m, nc, _ = inputs.shape
     fns = model.functions
     if fns.affine:
         return _affine(fns, kind, states, inputs, float(dt))
@@ -332,13 +331,11 @@ def _linearise(model: RobotModel, kind: str, states: np.ndarray, inputs: np.ndar
         symbols = [ca.MX.sym(f"in{k}", fun.sparsity_in(k)) for k in range(fun.n_in())]
         outs = fun(*symbols)
         packed = ca.Function(f"packed_{kind}", symbols, [ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs])])
-        entry = per_model[key] = (packed, [fun.size_out(k) for k in range(fun.n_out())])
+        entry = per_model[key] = (DenseEvaluator(packed), [fun.size_out(k) for k in range(fun.n_out())])
     packed, shapes = entry
-    if kind == "rollout":
-        args = (states.T, inputs.reshape(m * nc, nu).T, dt)
-    else:
-        args = (states.reshape(m * (nc + 1), ns).T, inputs.reshape(m * nc, nu).T, dt)
-    flat = packed(*args).full().reshape(-1)
+    # the inputs are (ns, m) or (ns, m (nc+1)) and (nu, m nc), column-major: the C-order ravel
+    # of states (m, ns) or (m, nc+1, ns) and of inputs (m, nc, nu)
+    flat = packed(states.reshape(-1), inputs.reshape(-1), dt)
     pieces, start = [], 0
     for rows, cols in shapes:  # ca.vec is column-major: each piece is its (rows, cols) matrix, transposed
         pieces.append(flat[start : start + rows * cols].reshape(cols, rows).T)

@@ -29,6 +29,7 @@ A new robot type needs nothing but its vector field::
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Sequence
 from functools import cache
 
@@ -37,10 +38,47 @@ import numpy as np
 
 from hompc.errors import TaskError
 
-__all__ = ["RobotModel", "Unicycle", "Omnidirectional", "DISCRETISATIONS"]
+__all__ = ["RobotModel", "Unicycle", "Omnidirectional", "DISCRETISATIONS", "DenseEvaluator"]
 
 #: The built-in discretisations, the string values of ``RobotModel(..., discretisation=...)``.
 DISCRETISATIONS = ("euler", "midpoint")
+
+
+class DenseEvaluator:
+    """A ``casadi.Function`` with dense inputs and one dense output, evaluated through its buffer.
+
+    ``Function.__call__`` converts every argument to a ``casadi.DM`` and the result back, some
+    30 us per call; the function's buffer (``Function.buffer()``) evaluates into arrays it was
+    given once, about 1 us for the small mapped functions of a step. Same function, same
+    numbers: the buffer runs the same evaluation. Calls are serialised by a lock (the
+    buffer's arrays are shared).
+
+    Arguments are given flat in CasADi's column-major order (for an ``(r, c)`` input, the
+    C-order ravel of its ``(c, r)`` transpose); the result is the output's ``nnz`` entries in
+    the same order, a fresh array.
+    """
+
+    def __init__(self, fun: ca.Function) -> None:
+        for k in range(fun.n_in()):
+            if not fun.sparsity_in(k).is_dense():
+                raise TaskError(f"function {fun.name()!r}: input {k} is not dense")
+        if fun.n_out() != 1 or not fun.sparsity_out(0).is_dense():
+            raise TaskError(f"function {fun.name()!r}: expected one dense output")
+        self.function = fun
+        self._buffer, self._eval = fun.buffer()
+        self._args = [np.zeros(fun.nnz_in(k)) for k in range(fun.n_in())]
+        self._res = np.zeros(fun.nnz_out(0))
+        for k, arr in enumerate(self._args):
+            self._buffer.set_arg(k, memoryview(arr))
+        self._buffer.set_res(0, memoryview(self._res))
+        self._lock = threading.Lock()
+
+    def __call__(self, *args) -> np.ndarray:
+        with self._lock:
+            for dst, src in zip(self._args, args, strict=True):
+                dst[...] = src
+            self._eval()
+            return self._res.copy()
 
 
 class _ModelFunctions:
@@ -148,6 +186,16 @@ class _ModelFunctions:
                 x = x + h * self.dynamics(x, u)
             fun = ca.Function("plant", [s, u, dt], [x])
             self._cache[key] = fun.map(count) if count > 1 else fun
+        return self._cache[key]
+
+    def plant_evaluator(self, substeps: int, count: int) -> DenseEvaluator:
+        """:meth:`plant` with its output densified, as a :class:`DenseEvaluator` (cached)."""
+        key = ("plant-evaluator", substeps, count)
+        if key not in self._cache:
+            fun = self.plant(substeps, count)
+            symbols = [ca.MX.sym(f"in{k}", fun.sparsity_in(k)) for k in range(fun.n_in())]
+            dense = ca.Function("plant_dense", symbols, [ca.densify(fun(*symbols))])
+            self._cache[key] = DenseEvaluator(dense)
         return self._cache[key]
 
 
@@ -390,8 +438,9 @@ class RobotModel:
         m = states.shape[0]
         states = _batch(states, (m, self.n_states), f"{self.name}: plant states")
         inputs = _batch(inputs, (m, self.n_inputs), f"{self.name}: plant inputs")
-        out = self._fun.plant(int(substeps), m)(states.T, inputs.T, dt)
-        return np.asarray(out).reshape(self.n_states, m).T
+        # (ns, m) and (nu, m) in column-major order are the C-order ravels of (m, ns) and (m, nu)
+        out = self._fun.plant_evaluator(int(substeps), m)(states.reshape(-1), inputs.reshape(-1), dt)
+        return out.reshape(m, self.n_states)
 
 
 @cache
