@@ -415,10 +415,8 @@ class HOMPC:
         self._nominal_inputs = [np.concatenate([u[1:], u[-1:]], axis=0) for u in plan.inputs]
         self.last_inputs = [u.copy() for u in inputs]
         t3 = _time.perf_counter()  # the input to apply is known
-        # the per-level residual report (diagnostics, computed on first read)
-        reports = solution.levels if isinstance(solution, HierarchicalSolution) else solution.tasks
-        eq = np.array([r.eq_residual for r in reports])
-        ineq = np.array([r.ineq_violation for r in reports])
+        # the per-level residuals (diagnostics; the solver's other report fields wait for a read)
+        eq, ineq = solution.residuals()
         result = StepResult(
             time=float(time),
             inputs=inputs,

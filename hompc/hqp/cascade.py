@@ -174,7 +174,8 @@ def solve_hierarchical(
         n_blocks = blocks.n_blocks
     x = out.x_global[-1].copy()
     total = time.perf_counter() - t_start
-    return HierarchicalSolution(x, partial(level_reports, levs, stacked, out), be_name, sigma, tau, total, n_blocks)
+    reports = partial(level_reports, levs, stacked, out)
+    return HierarchicalSolution(x, reports, be_name, sigma, tau, total, n_blocks, rows=stacked)
 
 
 def _sparse_enough(stacked, n: int) -> bool:

@@ -141,6 +141,8 @@ class HierarchicalSolution:
         backend, sigma, tau: the settings used.
         solve_time: wall time of the whole hierarchy, in seconds (the reports not included
             when they are built on first read).
+        rows: the levels' stacked rows (the reports' ``rows``), if the solver passed them:
+            :meth:`residuals` then needs no reports.
     """
 
     x: np.ndarray
@@ -150,12 +152,25 @@ class HierarchicalSolution:
     tau: float
     solve_time: float
     blocks: int = 1
+    rows: list[Task] | None = field(default=None, repr=False)
 
     @property
     def levels(self) -> list[LevelReport]:
         if callable(self._levels):
             self._levels = self._levels()
         return self._levels
+
+    def residuals(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(eq (L,), ineq (L,))``: each level's ``eq_residual`` and ``ineq_violation`` at ``x``.
+
+        The values the reports give (the same function of the same rows at the same ``x``),
+        without building the reports and their other diagnostics when they are not built yet.
+        """
+        if self.rows is None or not callable(self._levels):
+            reports = self.levels
+            return np.array([r.eq_residual for r in reports]), np.array([r.ineq_violation for r in reports])
+        res = [level_residuals(task, self.x) for task in self.rows]
+        return np.array([r[0] for r in res]), np.array([r[1] for r in res])
 
     def priority_drift(self) -> float:
         """Largest worsening of any level's residual norms after that level was solved.

@@ -41,6 +41,10 @@ class WeightedSolution:
     sigma: float
     solve_time: float
 
+    def residuals(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(eq (T,), ineq (T,))``: each task's ``eq_residual`` and ``ineq_violation`` at ``x``."""
+        return np.array([r.eq_residual for r in self.tasks]), np.array([r.ineq_violation for r in self.tasks])
+
 
 def _split_weight(w, name: str) -> tuple[float, float]:
     if isinstance(w, Sequence) and not isinstance(w, str):
