@@ -501,16 +501,25 @@ def voronoi_centroids(
     return centroids, _split(vertices, counts), masses
 
 
-def coverage_cost(points: np.ndarray, area, density: Density | None = None, resolution: int = 6) -> float:
+def coverage_cost(
+    points: np.ndarray, area, density: Density | None = None, resolution: int = 6, *, cells=None
+) -> float:
     """The coverage cost of eq. (22), ``sum_i int_{V_i} ||q - p_i||^2 phi(q) dq`` [m^4 for phi = 1].
 
     Uniform density: exact (the degree-2 rule on every fan triangle); otherwise the
     quadrature of :func:`cell_centroid` with ``resolution``. Coincident generators
-    each count their (shared) cell.
+    each count their (shared) cell. ``cells``: the cells of these ``points`` in this
+    ``area`` as :func:`voronoi_cells` (or :func:`voronoi_centroids`) returned them, when
+    already at hand (the same cost, without computing them again).
     """
     rect = Rectangle.of(area)
     points = _generators(points)
-    vertices, counts = _flat_cells(points, rect)
+    if cells is None:
+        vertices, counts = _flat_cells(points, rect)
+    else:
+        if len(cells) != points.shape[0]:
+            raise TaskError(f"coverage_cost: {len(cells)} cells for {points.shape[0]} generators")
+        vertices, counts = _flatten(cells)
     nodes, weights, cell = _fan_quadrature(vertices, counts, resolution if density is not None else 1)
     if cell.size == 0:
         return 0.0

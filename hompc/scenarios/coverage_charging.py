@@ -100,6 +100,7 @@ __all__ = [
     "build",
     "run",
     "coverage_cost_series",
+    "CoverageCells",
     "lloyd_reference",
     "SCENARIO",
 ]
@@ -342,9 +343,44 @@ def build(method: str, kappa: float, fleet: str, switch: str, p: Parameters) -> 
     return Controller(mpc, coverage, charging, battery, events, st)
 
 
-def coverage_cost_series(sim: SimulationResult, area) -> np.ndarray:
-    """The coverage cost of eq. (22) at every sample, (T+1,) [m^4]."""
-    return np.array([coverage_cost(P, area) for P in sim.positions])
+def coverage_cost_series(sim: SimulationResult, area, cells: list | None = None) -> np.ndarray:
+    """The coverage cost of eq. (22) at every sample, (T+1,) [m^4].
+
+    ``cells``: per sample, ``(generators, cells)`` already computed (:class:`CoverageCells`),
+    used where the generators are exactly the sample's positions.
+    """
+    out = []
+    for k, P in enumerate(sim.positions):
+        known = cells[k] if cells is not None and k < len(cells) else None
+        if known is not None and np.array_equal(known[0], P):
+            out.append(coverage_cost(P, area, cells=known[1]))
+        else:
+            out.append(coverage_cost(P, area))
+    return np.array(out)
+
+
+class CoverageCells(Event):
+    """Keeps, step by step, the generators and Voronoi cells the coverage task computed.
+
+    The coverage task partitions the measured positions of every step, the positions of
+    the run's sample before the step: :func:`coverage_cost_series` reads the cells from
+    here instead of computing them a second time (a step whose task did not run, or ran on
+    other generators, is computed again there).
+    """
+
+    def __init__(self, coverage: Coverage) -> None:
+        self.coverage = coverage
+
+    def start(self, mpc, states, t0) -> None:
+        self.cells: list = []
+        self._seen = None
+
+    def after_step(self, t, dt, states, inputs, new_states, mpc) -> list[EventRecord]:
+        cov = self.coverage
+        fresh = cov.cells is not self._seen  # the task wrote new cells at this step
+        self._seen = cov.cells
+        self.cells.append((cov.generators, cov.cells) if fresh else None)
+        return []
 
 
 def lloyd_reference(points: np.ndarray, area, fixed=(), iterations: int = 2000, tol: float = 1e-6) -> np.ndarray:
@@ -443,8 +479,9 @@ def run(
         switch = "fixed" if formulation == "authors" else "battery"
     ctl = build(method, kappa, fleet, switch, p)
     start = initial_states(fleet, p) if initial is None else [np.asarray(x, dtype=float) for x in initial]
-    sim = simulate(ctl.mpc, start, p.duration_s, events=[*ctl.events, *events], progress=progress)
-    cost = coverage_cost_series(sim, p.area)
+    cells = CoverageCells(ctl.coverage)
+    sim = simulate(ctl.mpc, start, p.duration_s, events=[*ctl.events, *events, cells], progress=progress)
+    cost = coverage_cost_series(sim, p.area, cells.cells)
     sim.signals["coverage_cost"] = cost
     kpis = _kpis(sim, ctl, switch, p, cost)
     options = {
