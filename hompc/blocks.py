@@ -117,8 +117,9 @@ def find_blocks(tasks: list[Task], *, min_columns: int = 0) -> Blocks | None:
         return None
     if any_sparse:
         return _gather_sparse(tasks, mats, K, structure, n)
-    _remember(key, (K, structure))
-    return _gather_dense(tasks, K, structure)
+    gathers = _dense_gathers(structure, n)
+    _remember(key, (K, structure, gathers))
+    return _gather_dense(tasks, K, structure, gathers)
 
 
 def _connected(tasks, witness) -> bool:
@@ -223,22 +224,26 @@ def _spanning_entries(graph, mats, offsets, n_rows: int, n: int) -> dict:
     return witness
 
 
-def _gather_dense(tasks, K, structure) -> Blocks | None:
+def _dense_gathers(structure, n: int) -> list[list[np.ndarray]]:
+    """Per group and matrix ``q``, the flat indices (B, m_q, nb) of its blocks' entries (kept with the split)."""
+    return [[idx[:, :, None] * n + cols[:, None, :] for idx in rows] for cols, rows in structure]
+
+
+def _gather_dense(tasks, K, structure, gathers) -> Blocks | None:
     """Blocks copied out of dense levels; ``None`` if an entry lies outside the blocks."""
     n = tasks[0].n
     flat = [(M.reshape(-1), v) for t in tasks for M, v in ((t.A, t.b), (t.C, t.d))]
-    inside = np.zeros(len(flat), dtype=np.int64)
+    inside = [0] * len(flat)
     groups = []
-    for cols, rows in structure:
+    for (cols, rows), where in zip(structure, gathers):
         levels = []
         for p in range(len(tasks)):
             pair = []
             for q in (2 * p, 2 * p + 1):
                 M, v = flat[q]
-                idx = rows[q]
-                block = M[idx[:, :, None] * n + cols[:, None, :]]
+                block = M.take(where[q])
                 inside[q] += np.count_nonzero(block)
-                pair += [block, v[idx]]
+                pair += [block, v.take(rows[q])]
             levels.append(tuple(pair))
         groups.append(BlockGroup(cols, levels, rows))
     for q, (M, _) in enumerate(flat):
