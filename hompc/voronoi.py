@@ -222,10 +222,12 @@ def _tolerance(rect: Rectangle) -> float:
     return 1e-10 * max(rect.xmax - rect.xmin, rect.ymax - rect.ymin)
 
 
-def _fast_cells(points: np.ndarray, rect: Rectangle) -> tuple[np.ndarray, np.ndarray] | None:
+def _fast_cells(points: np.ndarray, rect: Rectangle, areas: list | None = None) -> tuple[np.ndarray, np.ndarray] | None:
     """Flat bounded Voronoi cells (vertices (N, 2), counts (n,)) from a Delaunay triangulation.
 
     Returns ``None`` when the input is too degenerate for this path (see the module docstring).
+    The cells' :func:`_area_centroid`, computed to check the tiling, is appended to ``areas``
+    (if given) when it is that of the returned cells.
     """
     n = points.shape[0]
     if n == 0:
@@ -290,9 +292,11 @@ def _fast_cells(points: np.ndarray, rect: Rectangle) -> tuple[np.ndarray, np.nda
     ):
         vertices, counts = _clip_axis(vertices, counts, axis, bound, upper, tol)
     vertices, counts = _clean(vertices, counts, _tolerance(rect))
-    area, _ = _area_centroid(vertices, counts)
+    area, centroid = _area_centroid(vertices, counts)
     if abs(area.sum() - width * height) > 1e-9 * width * height:
         return None
+    if alias is None and areas is not None:
+        areas.append((area, centroid))
     if alias is not None:  # copy the shared cells to the coincident generators
         starts = np.cumsum(counts) - counts
         counts = counts[alias]
@@ -301,9 +305,9 @@ def _fast_cells(points: np.ndarray, rect: Rectangle) -> tuple[np.ndarray, np.nda
     return vertices, counts
 
 
-def _flat_cells(points: np.ndarray, rect: Rectangle) -> tuple[np.ndarray, np.ndarray]:
-    """Flat cells from the fast path, or from the reference when the fast path declines."""
-    flat = _fast_cells(points, rect)
+def _flat_cells(points: np.ndarray, rect: Rectangle, areas: list | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Flat cells from the fast path, or from the reference when it declines (``areas``: see :func:`_fast_cells`)."""
+    flat = _fast_cells(points, rect, areas)
     if flat is None:
         flat = _clean(*_flatten(voronoi_cells_reference(points, rect)), _tolerance(rect))
     return flat
@@ -493,8 +497,12 @@ def voronoi_centroids(
     """
     rect = Rectangle.of(area)
     points = _generators(points)
-    vertices, counts = _flat_cells(points, rect)
-    masses, centroids = _masses_centroids(vertices, counts, density, resolution)
+    known: list = []
+    vertices, counts = _flat_cells(points, rect, known if density is None else None)
+    if known:  # uniform density: the areas and centroids the fast path computed for its check
+        masses, centroids = known[0]
+    else:
+        masses, centroids = _masses_centroids(vertices, counts, density, resolution)
     empty = ~(masses > 0)
     centroids[empty] = rect.clip(points[empty])
     masses[empty] = 0.0
