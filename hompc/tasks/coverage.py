@@ -8,7 +8,7 @@ from hompc.errors import TaskError
 from hompc.linearisation import LinearisationPoint
 from hompc.task import Task
 from hompc.tasks.base import FleetTask
-from hompc.tasks.goal import check_row_form, position_equality
+from hompc.tasks.goal import check_row_form, position_rows
 from hompc.voronoi import Density, Rectangle, voronoi_centroids
 
 __all__ = ["Coverage"]
@@ -73,8 +73,7 @@ class Coverage(FleetTask):
 
     def rows(self, point: LinearisationPoint) -> Task:
         robots = self.select_robots(point.layout.fleet)
-        steps = self.select_steps(point.layout.horizon)
         generators = point.positions[robots, 0]
         centroids, cells = self.partition(generators)
         self.generators, self.centroids, self.cells = generators, centroids, cells
-        return position_equality(point, robots, steps, centroids, self.name, rows=self.row_form)
+        return position_rows(self, point, robots, centroids, self.row_form)

@@ -33,7 +33,15 @@ from hompc.linearisation import LinearisationPoint
 from hompc.task import Task
 from hompc.tasks.base import FleetTask, Scatter, cached, layout_cache, rows_task, scatter, use_sparse
 
-__all__ = ["Goal", "StateGoal", "position_equality", "lookahead_equality", "ROW_FORMS", "check_row_form"]
+__all__ = [
+    "Goal",
+    "StateGoal",
+    "position_equality",
+    "position_rows",
+    "lookahead_equality",
+    "ROW_FORMS",
+    "check_row_form",
+]
 
 #: The values of the ``rows`` keyword: on the state (the paper) or on the one-step prediction (the authors' code).
 ROW_FORMS = ("state", "lookahead")
@@ -135,17 +143,47 @@ def lookahead_equality(
         components.shape,
         use_sparse(lay.n),
     )
-    pattern, gathers, n_rows = cached(cache, key, lambda: _lookahead_structure(lay, robots, steps, components))
-    m, r = components.shape
-    target = np.broadcast_to(np.asarray(targets, dtype=float), (m, r))
+    structure = cached(cache, key, lambda: _lookahead_structure(lay, robots, steps, components))
+    return _lookahead_rows(point, structure, targets, name)
+
+
+def _lookahead_rows(point: LinearisationPoint, structure, targets, name: str) -> Task:
+    """The rows of :func:`lookahead_equality` from its cached structure (:func:`_lookahead_structure`)."""
+    pattern, gathers, n_rows, shape = structure
+    target = np.asarray(targets, dtype=float)
+    if target.shape != shape:
+        target = np.broadcast_to(target, shape)
     b = np.empty(n_rows)
     values = []
     for g, at, rows_g, index_f, index_a in gathers:
         look = point.lookahead(g)
         values += [look.A[index_a].ravel(), look.B[index_a].ravel()]
-        b[rows_g.ravel()] = (target[at][:, None, :] - look.next_states[index_f]).ravel()
+        b[rows_g] = (target[at][:, None, :] - look.next_states[index_f]).ravel()
     A = pattern(np.concatenate(values) if values else np.zeros(0))
-    return rows_task(name, lay.n, A=A, b=b)
+    return rows_task(name, point.layout.n, A=A, b=b)
+
+
+def position_rows(task: FleetTask, point: LinearisationPoint, robots: np.ndarray, targets, rows: str) -> Task:
+    """:func:`position_equality` for ``task``'s robots (its selection) and steps, the structure in the task's cache.
+
+    The same rows; the structure is looked up by the row form only (the task's cache is
+    dropped when its selection changes).
+    """
+    lay = point.layout
+    cache = task.cache(lay)
+    key = ("position rows", rows, use_sparse(lay.n))
+    entry = cache.get(key)
+    if entry is None:
+        steps = task.select_steps(lay.horizon)
+        if rows == "lookahead":
+            comps = np.array([lay.fleet[i].position for i in robots.tolist()], dtype=int).reshape(robots.size, 2)
+            entry = _lookahead_structure(lay, robots, steps, comps)
+        else:
+            entry = _position_structure(lay, robots, steps)
+        cache[key] = entry
+    if rows == "lookahead":
+        return _lookahead_rows(point, entry, targets, task.name)
+    return _position_rows(point, entry[0], entry[1], targets, task.name)
 
 
 def _lookahead_structure(lay, robots: np.ndarray, steps: np.ndarray, components: np.ndarray):
@@ -175,9 +213,10 @@ def _lookahead_structure(lay, robots: np.ndarray, steps: np.ndarray, components:
             np.broadcast_to(u_cols[:, :, None, :], shape_u).ravel(),
         ]
         index_f = (slots[:, None, None], k[None, :, None], comps[:, None, :])  # -> (m_g, q, r)
-        gathers.append((g, at, rows_g, index_f, index_f))  # A[index] (m_g, q, r, ns), B[index] (m_g, q, r, nu)
+        # A[index] (m_g, q, r, ns), B[index] (m_g, q, r, nu); b at the rows rows_g (flat)
+        gathers.append((g, at, rows_g.ravel(), index_f, index_f))
     pattern = Scatter(n_rows, lay.n, np.concatenate(rows_all), np.concatenate(cols_all))
-    return pattern, gathers, n_rows
+    return pattern, gathers, n_rows, (m, r)
 
 
 class Goal(FleetTask):
@@ -237,15 +276,7 @@ class Goal(FleetTask):
         robots = self.select_robots(lay.fleet)
         # one goal for all: (1, 2) broadcasts against the (m, q, 2) positions like goals_for's (m, 2)
         targets = self._goal[None] if self._goal.ndim == 1 else self.goals_for(robots)
-        cache = self.cache(lay)
-        if self.row_form == "lookahead":
-            steps = self.select_steps(lay.horizon)
-            return position_equality(point, robots, steps, targets, self.name, cache=cache, rows="lookahead")
-        sparse = use_sparse(lay.n)
-        entry = cache.get(sparse)
-        if entry is None:
-            entry = cache[sparse] = _position_structure(lay, robots, self.select_steps(lay.horizon))
-        return _position_rows(point, entry[0], entry[1], targets, self.name)
+        return position_rows(self, point, robots, targets, self.row_form)
 
 
 class StateGoal(FleetTask):
