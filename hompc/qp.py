@@ -132,18 +132,21 @@ def level_qp_arrays(AN, res, CN, gap, HN, held_gap, sigma: float):
         diag = np.arange(nz)
         G[..., diag, diag] += sigma
     else:
-        G.flat[:: nz + 1] += sigma
+        if not G.flags.c_contiguous:
+            G = np.ascontiguousarray(G)
+        G.reshape(-1)[:: nz + 1] += sigma  # contiguous: reshape is a view of G
     p = mv(ANt, res)
     if k == 0:  # no slack block: xi = z, and only the held rows constrain it
         return G, p, HN, held_gap
     Q = np.zeros((*batch, nz + k, nz + k))
     Q[..., :nz, :nz] = G
-    Q[..., nz:, nz:] = np.eye(k)
+    minus_eye = -np.eye(k)
+    Q[..., nz:, nz:] = -minus_eye
     p = np.concatenate([p, np.zeros((*batch, k))], axis=-1)
     C_hat = np.zeros((*batch, 2 * k + h, nz + k))
     C_hat[..., :k, :nz] = CN
-    C_hat[..., :k, nz:] = -np.eye(k)
-    C_hat[..., k : 2 * k, nz:] = -np.eye(k)
+    C_hat[..., :k, nz:] = minus_eye
+    C_hat[..., k : 2 * k, nz:] = minus_eye
     C_hat[..., 2 * k :, :nz] = HN
     d_hat = np.concatenate([gap, np.zeros((*batch, k)), held_gap], axis=-1)
     return Q, p, C_hat, d_hat

@@ -28,6 +28,7 @@ from tqdm import tqdm
 
 from hompc.errors import TaskError
 from hompc.linearisation import check_states
+from hompc.models import RobotModel
 from hompc.mpc import HOMPC, as_task_levels, find_task, move_above, move_into
 from hompc.tasks.base import FleetTask
 from hompc.tasks.goal import Goal
@@ -322,10 +323,18 @@ def plant_step(mpc: HOMPC, states: list[np.ndarray], inputs: list[np.ndarray], s
     """Advance every robot's continuous model by one control period (one mapped call per type)."""
     out: list[np.ndarray | None] = [None] * len(states)
     for group in mpc.layout.groups:
-        idx = group.robots
-        new = group.model.plant_step(
-            np.stack([states[i] for i in idx]), np.stack([inputs[i] for i in idx]), mpc.dt, substeps
-        )
+        idx = group.robots.tolist()
+        model = group.model
+        if type(model).plant_step is RobotModel.plant_step:
+            # the model's own plant function, without the shape checks of RobotModel.plant_step:
+            # the states and inputs of a closed loop have the model's sizes (the same call)
+            plant = model.functions.plant_evaluator(int(substeps), len(idx))
+            flat = plant(np.concatenate([states[i] for i in idx]), np.concatenate([inputs[i] for i in idx]), mpc.dt)
+            new = flat.reshape(len(idx), model.n_states)
+        else:
+            new = model.plant_step(
+                np.stack([states[i] for i in idx]), np.stack([inputs[i] for i in idx]), mpc.dt, substeps
+            )
         for a, i in enumerate(idx):
             out[i] = new[a]
     return out

@@ -28,17 +28,19 @@ def solve_dense_qp(Q, p, G, h, E=None, f=None) -> np.ndarray:
     """
     Q = 0.5 * (Q + Q.T)
     n = Q.shape[0]
-    E = np.zeros((0, n)) if E is None else E
-    f = np.zeros(0) if f is None else f
-    meq = E.shape[0]
+    meq = 0 if E is None else E.shape[0]
     if meq + G.shape[0] == 0:
         try:
             return quadprog.solve_qp(Q, -p)[0]
         except ValueError as exc:
             raise QPFailure(f"quadprog: {exc} (n={n})") from None
     # quadprog's convention: min 1/2 x'Gx - a'x  s.t.  Cq' x >= bq, first meq equalities.
-    Cq = np.vstack([E, -G]).T
-    bq = np.concatenate([f, -h])
+    if meq:
+        Cq = np.vstack([E, -G]).T
+        bq = np.concatenate([f, -h])
+    else:  # the same arrays without the empty equality block
+        Cq = (-G).T
+        bq = -h
     try:
         return quadprog.solve_qp(Q, -p, np.ascontiguousarray(Cq), bq, meq)[0]
     except ValueError as exc:
