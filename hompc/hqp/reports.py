@@ -274,9 +274,22 @@ class Record:
         self.bound_sq = np.zeros(L)
         self.solvers: list[list[str]] = [[] for _ in range(L)]
         self.pending: list = []  # diagnostics left to compute (held/dropped counts, drift bounds)
+        self.pending_stacks: list = []  # the same for stacks of blocks, computed first
+        self.stack_counts: list = []  # (level, needs, keep, h) of every level of every stack of blocks
 
     def settle(self) -> None:
-        """Compute the diagnostics the solve left for later (see :meth:`hompc.hqp.block.OneBlock.settle`)."""
+        """Compute the diagnostics the solve left for later (see :meth:`hompc.hqp.block.OneBlock.settle`
+        and :meth:`hompc.hqp.stack.BlockStack.settle`).
+
+        The stacks' drift bounds are added before the single blocks' (the order they add up in).
+        """
+        for i, needs, keep, h in self.stack_counts:
+            held_count = np.where(needs, keep.sum(axis=1), 0)
+            self.held[i] += held_count.sum()
+            self.dropped[i] += np.where(needs, h - held_count, 0).sum()
+        self.stack_counts = []
+        while self.pending_stacks:
+            self.pending_stacks.pop(0)()
         while self.pending:
             self.pending.pop(0)()
 

@@ -27,12 +27,52 @@ from hompc.hqp.held import hold_scale, priority_lost
 from hompc.qp import mv
 
 
+class _Allowances:
+    """The drift allowances of a stack's blocks, ``row_allow`` (B, h) and ``eq_allow`` (B, levels).
+
+    Diagnostics (the reports' drift bounds): the steps that change them are recorded as the
+    cascade runs and applied when first needed (:meth:`arrays`), with the same operations in
+    the same order. A stack split off another (:meth:`BlockStack.restrict_null_space`) starts
+    from its parent's allowances at the split, rows ``sub``.
+    """
+
+    def __init__(self, B: int, n_levels: int, parent: tuple[_Allowances, np.ndarray] | None = None) -> None:
+        self.B, self.n_levels, self.parent = B, n_levels, parent
+        self.ops: list[tuple] = []
+        self._arrays: tuple[np.ndarray, np.ndarray] | None = None
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(row_allow, eq_allow)`` after every recorded step."""
+        if self._arrays is None:
+            if self.parent is None:
+                row_allow, eq_allow = np.zeros((self.B, 0)), np.zeros((self.B, self.n_levels))
+            else:
+                allow, sub = self.parent
+                rows, eqs = allow.arrays()
+                row_allow, eq_allow = rows[sub], eqs[sub]
+            for op in self.ops:
+                if op[0] == "grow":
+                    row_allow = np.concatenate([row_allow, np.zeros((self.B, op[1]))], axis=1)
+                    continue
+                _, dx, eq_held, h, keep, row_norm, counted, allowed, tau, drop_tolerance = op
+                step = np.linalg.norm(dx, axis=1)
+                for j in eq_held:
+                    eq_allow[:, j] += tau * step
+                if h:
+                    dropped = np.where(keep, 0.0, drop_tolerance * row_norm * step[:, None])
+                    row_allow = row_allow + dropped
+                    row_allow = row_allow + np.where(counted, allowed, 0.0)
+            self._arrays = (row_allow, eq_allow)
+            self.ops = []
+        return self._arrays
+
+
 class BlockStack:
     """Eqs. (4)-(13) on the blocks ``members`` of ``group`` (a ``hompc.blocks.BlockGroup``).
 
     State between levels, one row per block: ``x`` (B, nb), ``N`` (B, nb, nz), the held rows
     ``held_C`` (B, h, nb) with bounds ``held_bound`` (B, h), and the drift allowances
-    ``row_allow`` (B, h) and ``eq_allow`` (B, levels) accumulated step by step.
+    (:class:`_Allowances`, computed when the reports are read) accumulated step by step.
     """
 
     def __init__(self, group, members, opts, out, state=None) -> None:
@@ -47,12 +87,11 @@ class BlockStack:
                 np.broadcast_to(np.eye(nb), (B, nb, nb)),
                 np.zeros((B, 0, nb)),
                 np.zeros((B, 0)),
-                np.zeros((B, 0)),
-                np.zeros((B, self.n_levels)),
+                _Allowances(B, self.n_levels),
                 [],
                 [],
             )
-        self.x, self.N, self.held_C, self.held_bound, self.row_allow, self.eq_allow, eq_held, held_of = state
+        self.x, self.N, self.held_C, self.held_bound, self.allow, eq_held, held_of = state
         self.eq_held, self.held_of = list(eq_held), list(held_of)  # (level, first row, end) of each held level
 
     def begin(self, i: int) -> None:
@@ -110,14 +149,22 @@ class BlockStack:
             priority_lost(self.i, int(row), excess[j, row], self.allowed[j, row], self.held_of, self.cols[j], self.opts)
 
     def update_solution(self, z: np.ndarray) -> None:
-        """Eq. (4) for every block, and what the step may cost the higher levels (the drift bounds)."""
-        step = np.linalg.norm(self.dx, axis=1)
-        for j in self.eq_held:
-            self.eq_allow[:, j] += self.opts.tau * step
-        if self.h:
-            dropped = np.where(self.keep, 0.0, self.opts.drop_tolerance * self.row_norm * step[:, None])
-            self.row_allow = self.row_allow + dropped
-            self.row_allow = self.row_allow + np.where(self.counted, self.allowed, 0.0)
+        """Eq. (4) for every block; what the step may cost the higher levels is recorded (the drift bounds)."""
+        opts, h = self.opts, self.h
+        self.allow.ops.append(
+            (
+                "step",
+                self.dx,
+                tuple(self.eq_held),
+                h,
+                self.keep,
+                self.row_norm if h else None,
+                self.counted if h else None,
+                self.allowed if h else None,
+                opts.tau,
+                opts.drop_tolerance,
+            )
+        )
         self.x = self.x_new
 
     def hold(self) -> None:
@@ -129,7 +176,7 @@ class BlockStack:
             self.held_C = np.concatenate([self.held_C, self.C], axis=1)
             self.held_bound = np.concatenate([self.held_bound, np.maximum(self.d, mv(self.C, self.x))], axis=1)
             self.held_of.append((self.i, h, h + k))
-            self.row_allow = np.concatenate([self.row_allow, np.zeros((self.members.size, k))], axis=1)
+            self.allow.ops.append(("grow", k))
 
     def restrict_null_space(self) -> list:
         """Eqs. (5)-(7) for every block; blocks whose ranks differ go on as one stack per rank.
@@ -161,8 +208,7 @@ class BlockStack:
                 Ns,
                 self.held_C[sub],
                 self.held_bound[sub],
-                self.row_allow[sub],
-                self.eq_allow[sub],
+                _Allowances(sub.size, self.n_levels, (self.allow, sub)),
                 self.eq_held,
                 self.held_of,
             )
@@ -172,25 +218,33 @@ class BlockStack:
     def record(self) -> None:
         """The level's results, summed over the blocks, in the global columns of the record."""
         out, i = self.out, self.i
-        held_count = np.where(self.needs, self.keep.sum(axis=1), 0)
         out.x_global[i][self.cols] = self.x
         out.rank[i] += self.rank.sum()
-        out.held[i] += held_count.sum()
-        out.dropped[i] += np.where(self.needs, self.h - held_count, 0).sum()
+        out.stack_counts.append((i, self.needs, self.keep, self.h))  # held and dropped rows, counted by settle
         out.tol[i] = max(out.tol[i], float(self.tol.max(initial=0.0)))
         out.solver(i, self.solvers)
         out.nullspace_dim[i] += self.width
         out.time[i] += time.perf_counter() - self.t0
 
     def finish(self) -> None:
-        """The drift bounds of these blocks, combined over blocks as an l2 norm (the level's residual is one)."""
+        """The cascade reached the last level: the counts and drift bounds wait for the reports (:meth:`settle`)."""
+        self.out.pending_stacks.append(self.settle)
+
+    def settle(self) -> None:
+        """The drift bounds of these blocks, combined over blocks as an l2 norm (the level's residual is one).
+
+        Run when the reports are first read, stacks in the order they finished and before the
+        single blocks' :meth:`hompc.hqp.block.OneBlock.settle` (the order the bounds add up in).
+        """
+        out = self.out
+        row_allow, eq_allow = self.allow.arrays()
         B = self.members.size
         bound = np.zeros((B, self.n_levels))
         for lvl, lo, hi in self.held_of:
-            bound[:, lvl] += np.linalg.norm(self.row_allow[:, lo:hi], axis=1)
+            bound[:, lvl] += np.linalg.norm(row_allow[:, lo:hi], axis=1)
         for j in self.eq_held:
-            bound[:, j] += self.eq_allow[:, j]
-        self.out.bound_sq += np.sum(bound * bound, axis=0)
+            bound[:, j] += eq_allow[:, j]
+        out.bound_sq += np.sum(bound * bound, axis=0)
 
 
 __all__ = ["BlockStack"]
