@@ -167,41 +167,61 @@ def _cyclic_next(counts: np.ndarray) -> np.ndarray:
     return nxt
 
 
-def _clip_axis(vertices: np.ndarray, counts: np.ndarray, axis: int, bound: float, upper: bool, tol: float):
+def _clip_axis(vertices: np.ndarray, counts: np.ndarray, axis: int, bound: float, upper: bool, tol: float, owner=None):
     """Clip every cell of a flat vertex array to ``q[axis] <= bound`` (``upper``) or ``>= bound``.
 
     The vectorised form of :func:`clip_halfplane` for an axis-aligned half-plane;
     crossing points get the coordinate ``bound`` exactly. Returns the new flat
-    vertices and counts, vertex order kept.
+    vertices, counts and the cell of every vertex, vertex order kept. ``owner``: the
+    cell of every given vertex, if known (``np.repeat(np.arange(counts.size), counts)``).
     """
     s = vertices[:, axis] - bound if upper else bound - vertices[:, axis]
     inside = s <= tol
+    if owner is None:
+        owner = np.repeat(np.arange(counts.size), counts)
     if inside.all():
-        return vertices, counts
-    nxt = _cyclic_next(counts)
+        return vertices, counts, owner
+    n = s.size
+    ends = np.cumsum(counts)
+    nxt = np.arange(1, n + 1)  # the next vertex of the same cell (as _cyclic_next)
+    full = counts > 0
+    nxt[ends[full] - 1] = ends[full] - counts[full]
     crossing = inside != inside[nxt]
-    cut = vertices.copy()
-    k = np.flatnonzero(crossing)
-    t = s[k] / (s[k] - s[nxt[k]])
-    cut[k] = vertices[k] + t[:, None] * (vertices[nxt[k]] - vertices[k])
-    cut[k, axis] = bound
-    keep = np.stack([inside, crossing], axis=1)  # per edge: its start vertex, then the crossing
-    owner = np.repeat(np.arange(counts.size), counts)
-    new_owner = np.stack([owner, owner], axis=1)[keep]
-    return np.stack([vertices, cut], axis=1)[keep], np.bincount(new_owner, minlength=counts.size)
+    k = crossing.nonzero()[0]
+    kn = nxt[k]
+    sk = s[k]
+    t = sk / (sk - s[kn])
+    vk = vertices[k]
+    cut = vk + t[:, None] * (vertices[kn] - vk)
+    cut[:, axis] = bound
+    # per edge: its start vertex (if inside), then the crossing (if any); unselected slots are never read
+    pair = np.empty((n, 2, 2))
+    pair[:, 0] = vertices
+    pair[k, 1] = cut
+    keep = np.empty((n, 2), dtype=bool)
+    keep[:, 0] = inside
+    keep[:, 1] = crossing
+    new_owner = np.repeat(owner, keep.sum(axis=1))
+    return pair[keep], np.bincount(new_owner, minlength=counts.size), new_owner
 
 
-def _clean(vertices: np.ndarray, counts: np.ndarray, tol: float):
-    """Drop vertices within ``tol`` (max-norm) of the next one; cells left with < 3 vertices become empty."""
+def _clean(vertices: np.ndarray, counts: np.ndarray, tol: float, owner=None):
+    """Drop vertices within ``tol`` (max-norm) of the next one; cells left with < 3 vertices become empty.
+
+    ``owner``: the cell of every vertex, if known; with it, the cells of the kept vertices
+    are returned as a third value.
+    """
+    given = owner is not None
     if vertices.shape[0] == 0:
-        return vertices, counts
+        return (vertices, counts, owner) if given else (vertices, counts)
     nxt = _cyclic_next(counts)
     keep = np.max(np.abs(vertices - vertices[nxt]), axis=1) > tol
-    owner = np.repeat(np.arange(counts.size), counts)
+    if owner is None:
+        owner = np.repeat(np.arange(counts.size), counts)
     counts = np.bincount(owner[keep], minlength=counts.size)
     keep &= counts[owner] >= 3
     counts = np.where(counts >= 3, counts, 0)
-    return vertices[keep], counts
+    return (vertices[keep], counts, owner[keep]) if given else (vertices[keep], counts)
 
 
 def _split(vertices: np.ndarray, counts: np.ndarray) -> list[np.ndarray]:
@@ -284,15 +304,16 @@ def _fast_cells(points: np.ndarray, rect: Rectangle, areas: list | None = None) 
         return None
     counts = np.bincount(owner, minlength=n)
     tol = 1e-12 * max(width, height)
+    owner = None
     for axis, bound, upper in (
         (0, rect.xmin, False),
         (0, rect.xmax, True),
         (1, rect.ymin, False),
         (1, rect.ymax, True),
     ):
-        vertices, counts = _clip_axis(vertices, counts, axis, bound, upper, tol)
-    vertices, counts = _clean(vertices, counts, _tolerance(rect))
-    area, centroid = _area_centroid(vertices, counts)
+        vertices, counts, owner = _clip_axis(vertices, counts, axis, bound, upper, tol, owner)
+    vertices, counts, owner = _clean(vertices, counts, _tolerance(rect), owner)
+    area, centroid = _area_centroid(vertices, counts, owner)
     if abs(area.sum() - width * height) > 1e-9 * width * height:
         return None
     if alias is None and areas is not None:
@@ -334,17 +355,19 @@ def voronoi_cells(points: np.ndarray, area) -> list[np.ndarray]:
     return _split(*_flat_cells(_generators(points), rect))
 
 
-def _area_centroid(vertices: np.ndarray, counts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _area_centroid(vertices: np.ndarray, counts: np.ndarray, owner=None) -> tuple[np.ndarray, np.ndarray]:
     """Shoelace areas (n,) and centroids (n, 2) of all flat cells; as :func:`cell_centroid` with ``density=None``.
 
     A cell with fewer than 3 vertices or (nearly) no area gets area 0 and a NaN centroid.
+    ``owner``: the cell of every vertex, if known.
     """
     n = counts.size
     area = np.zeros(n)
     centroid = np.full((n, 2), np.nan)
     if vertices.shape[0] == 0:
         return area, centroid
-    owner = np.repeat(np.arange(n), counts)
+    if owner is None:
+        owner = np.repeat(np.arange(n), counts)
     starts = np.cumsum(counts) - counts
     origin = vertices[starts[owner]]  # each cell relative to its first vertex, for accuracy
     x, y = (vertices - origin).T
