@@ -331,16 +331,51 @@ def _linearise(model: RobotModel, kind: str, states: np.ndarray, inputs: np.ndar
         symbols = [ca.MX.sym(f"in{k}", fun.sparsity_in(k)) for k in range(fun.n_in())]
         outs = fun(*symbols)
         packed = ca.Function(f"packed_{kind}", symbols, [ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs])])
-        entry = per_model[key] = (DenseEvaluator(packed), [fun.size_out(k) for k in range(fun.n_out())])
-    packed, shapes = entry
+        entry = per_model[key] = (DenseEvaluator(packed), _views(fun, m, nc, model.n_states, fns.nu))
+    packed, views = entry
     # the inputs are (ns, m) or (ns, m (nc+1)) and (nu, m nc), column-major: the C-order ravel
     # of states (m, ns) or (m, nc+1, ns) and of inputs (m, nc, nu)
     flat = packed(states.reshape(-1), inputs.reshape(-1), dt)
-    pieces, start = [], 0
-    for rows, cols in shapes:  # ca.vec is column-major: each piece is its (rows, cols) matrix, transposed
-        pieces.append(flat[start : start + rows * cols].reshape(cols, rows).T)
-        start += rows * cols
-    return model._unpack(pieces, m, nc)
+    # views of disjoint parts of the fresh vector (writeable, as copies would be: the Jacobians
+    # of this step, never taken for constant ones by hompc.tasks.base.constant_matrix)
+    return {name: flat[lo:hi].reshape(shape).transpose(axes) for name, lo, hi, shape, axes in views}
+
+
+#: The arrays of :meth:`RobotModel._unpack` and the piece of the packed output each is: (name, piece layout).
+_PIECES = (
+    ("states", "states"),
+    ("next_states", "steps"),
+    ("A", "blocks_s"),
+    ("B", "blocks_u"),
+    ("velocity", "steps"),
+    ("velocity_ds", "blocks_s"),
+    ("velocity_du", "blocks_u"),
+)
+
+
+def _views(fun, m: int, nc: int, ns: int, nu: int) -> list[tuple]:
+    """How :meth:`RobotModel._unpack`'s arrays lie in the packed output of the mapped ``fun``: views, no copies.
+
+    Output ``k`` of ``fun`` is a (rows, m * steps * cols) matrix whose block ``(a, j)`` (robot
+    ``a``, step ``j``) holds columns ``(a steps + j) cols ..``; packed column-major (``ca.vec``),
+    its entry ``(r, (a steps + j) cols + c)`` is at ``((a steps + j) cols + c) rows + r``: the
+    C-order array (m, steps, cols, rows), axes swapped to (m, steps, rows, cols) (the same
+    values as ``_unpack``'s reshapes of each piece).
+    """
+    out, start = [], 0
+    for k, (name, layout) in enumerate(_PIECES):
+        rows, total = fun.size_out(k)
+        size = rows * total
+        if layout == "states":  # (ns, m (nc+1)) -> (m, nc+1, ns)
+            shape, axes = (m, nc + 1, rows), (0, 1, 2)
+        elif layout == "steps":  # (r, m nc) -> (m, nc, r)
+            shape, axes = (m, nc, rows), (0, 1, 2)
+        else:  # (r, m nc cols) -> (m, nc, r, cols)
+            cols = ns if layout == "blocks_s" else nu
+            shape, axes = (m, nc, cols, rows), (0, 1, 3, 2)
+        out.append((name, start, start + size, shape, axes))
+        start += size
+    return out
 
 
 def _lookahead(model: RobotModel, states: np.ndarray, inputs: np.ndarray, dt: float) -> Lookahead:
