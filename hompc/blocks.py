@@ -94,7 +94,10 @@ def find_blocks(tasks: list[Task], *, min_columns: int = 0) -> Blocks | None:
     blocks together is always exact), at worst slower.
     """
     n = tasks[0].n
-    any_sparse = any(sp.issparse(t.A) or sp.issparse(t.C) for t in tasks)
+    ndarray = np.ndarray
+    any_sparse = not all(type(t.A) is ndarray and type(t.C) is ndarray for t in tasks) and any(
+        sp.issparse(t.A) or sp.issparse(t.C) for t in tasks
+    )
     if not any_sparse and n < min_columns:
         return None
     key = None

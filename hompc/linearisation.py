@@ -205,12 +205,17 @@ class LinearisationPoint:
     @classmethod
     def _assemble(cls, layout, groups, dt, time, last_inputs) -> LinearisationPoint:
         nr, nc = layout.n_robots, layout.horizon
-        positions = np.full((nr, nc + 1, 2), np.nan)
-        velocities = np.full((nr, nc, 2), np.nan)
-        for group, gp in zip(layout.groups, groups):
-            if group.model.position is not None:
-                positions[gp.robots] = gp.states[:, :, list(group.model.position)]
-                velocities[gp.robots] = gp.velocity
+        pos = layout.groups[0].model.position if len(groups) == 1 else None
+        if pos is not None and pos[1] == pos[0] + 1:  # one type (robots 0..n_r-1 in order), adjacent position entries
+            positions = groups[0].states[:, :, pos[0] : pos[0] + 2].copy()
+            velocities = groups[0].velocity.copy()
+        else:
+            positions = np.full((nr, nc + 1, 2), np.nan)
+            velocities = np.full((nr, nc, 2), np.nan)
+            for group, gp in zip(layout.groups, groups):
+                if group.model.position is not None:
+                    positions[gp.robots] = gp.states[:, :, list(group.model.position)]
+                    velocities[gp.robots] = gp.velocity
         last = _check_last_inputs(layout, last_inputs)
         return cls(
             layout=layout,
@@ -289,6 +294,11 @@ def _check_last_inputs(layout: Layout, last_inputs) -> list[np.ndarray | None]:
         return [None] * nr
     if len(last_inputs) != nr:
         raise TaskError(f"{len(last_inputs)} last inputs for {nr} robots")
+    if all(
+        type(u) is np.ndarray and u.dtype == np.float64 and u.shape == (m.n_inputs,)
+        for m, u in zip(layout.fleet, last_inputs)
+    ):
+        return list(last_inputs)  # already what the loop below makes of them (the same values)
     last = []
     for i, (model, u) in enumerate(zip(layout.fleet, last_inputs)):
         if u is None:

@@ -181,6 +181,11 @@ class Battery(Event):
         if find_task(mpc.levels, self.above) is None:
             raise TaskError(f"Battery: task {self.above.name!r} is not in the priorities")
         self.charge = self.initial.copy()
+        # per charging robot: its position entries (a slice when they are adjacent) and its station
+        self._where = []
+        for r in self.robots:
+            pos = mpc.fleet[r].position
+            self._where.append(slice(pos[0], pos[0] + 2) if pos[1] == pos[0] + 1 else list(pos))
         self.charging = np.zeros(len(self.robots), dtype=bool)
         self._home: dict[int, tuple[FleetTask, ...]] = {}
         self._history = [self.charge.copy()]
@@ -222,9 +227,10 @@ class Battery(Event):
 
     def after_step(self, t, dt, states, inputs, new_states, mpc) -> list[EventRecord]:
         for a, r in enumerate(self.robots):
-            pos = mpc.fleet[r].position
-            moved = float(np.linalg.norm(new_states[r][list(pos)] - states[r][list(pos)]))
-            if np.linalg.norm(new_states[r][list(pos)] - self._station(r)) <= self.station_radius:
+            pos = self._where[a]
+            now = new_states[r][pos]
+            moved = float(np.linalg.norm(now - states[r][pos]))
+            if np.linalg.norm(now - self._station(r)) <= self.station_radius:
                 self.charge[a] = min(1.0, self.charge[a] + dt * self.charge_rate)
             else:
                 self.charge[a] = max(0.0, self.charge[a] - dt * self.idle_drain - self.motion_drain * moved)
