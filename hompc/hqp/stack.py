@@ -27,6 +27,11 @@ from hompc.hqp.held import hold_scale, priority_lost
 from hompc.qp import mv
 
 
+def _norms(x: np.ndarray, axis: int) -> np.ndarray:
+    """``np.linalg.norm(x, axis=axis)`` of a real array, the same operations without its dispatch."""
+    return np.sqrt(np.add.reduce(x * x, axis=axis))
+
+
 class _Allowances:
     """The drift allowances of a stack's blocks, ``row_allow`` (B, h) and ``eq_allow`` (B, levels).
 
@@ -55,7 +60,7 @@ class _Allowances:
                     row_allow = np.concatenate([row_allow, np.zeros((self.B, op[1]))], axis=1)
                     continue
                 _, dx, eq_held, h, keep, row_norm, counted, allowed, tau, drop_tolerance = op
-                step = np.linalg.norm(dx, axis=1)
+                step = _norms(dx, 1)
                 for j in eq_held:
                     eq_allow[:, j] += tau * step
                 if h:
@@ -90,8 +95,10 @@ class BlockStack:
                 _Allowances(B, self.n_levels),
                 [],
                 [],
+                np.zeros((B, 0)),
             )
-        self.x, self.N, self.held_C, self.held_bound, self.allow, eq_held, held_of = state
+        self.x, self.N, self.held_C, self.held_bound, self.allow, eq_held, held_of, self.held_norm = state
+        self.Hx_new = None  # held_C x at the new x, when check_held computed it
         self.eq_held, self.held_of = list(eq_held), list(held_of)  # (level, first row, end) of each held level
 
     def begin(self, i: int) -> None:
@@ -128,9 +135,9 @@ class BlockStack:
     def solve_level_qp(self) -> np.ndarray:
         """Eq. (8) for every block that needs it: the drop test, then :func:`hompc.hqp.level_qp.solve_stack_level`."""
         if self.h:
-            self.row_norm = np.linalg.norm(self.held_C, axis=2)
+            self.row_norm = self.held_norm  # ||c|| of every held row, kept as rows are held (the same values)
             limit = self.opts.drop_tolerance * np.maximum(self.row_norm, 1e-300)
-            self.keep = np.linalg.norm(np.matmul(self.held_C, self.N), axis=2) > limit
+            self.keep = _norms(np.matmul(self.held_C, self.N), 2) > limit
         z, self.tol, self.solvers = level_qp.solve_stack_level(self)
         return z
 
@@ -140,7 +147,8 @@ class BlockStack:
         self.x_new = self.x + self.dx
         if not self.h:
             return
-        excess = mv(self.held_C, self.x_new) - self.held_bound
+        self.Hx_new = mv(self.held_C, self.x_new)
+        excess = self.Hx_new - self.held_bound
         self.allowed = (self.tol[:, None] + 1e-7) * hold_scale(self.held_bound)
         self.counted = self.keep & self.needs[:, None]
         bad = self.counted & (excess > self.allowed)
@@ -170,10 +178,14 @@ class BlockStack:
     def hold(self) -> None:
         """Eq. (13): re-read the held bounds from the actual ``x``, then hold this level's rows at ``max(d, C x)``."""
         if self.h:
-            self.held_bound = np.maximum(self.held_bound, mv(self.held_C, self.x))
+            # held_C x: from check_held when x moved at this level (x is that x_new), else now
+            Hx = self.Hx_new if self.Hx_new is not None else mv(self.held_C, self.x)
+            self.held_bound = np.maximum(self.held_bound, Hx)
+        self.Hx_new = None
         if self.k:
             h, k = self.h, self.k
             self.held_C = np.concatenate([self.held_C, self.C], axis=1)
+            self.held_norm = np.concatenate([self.held_norm, _norms(self.C, 2)], axis=1)
             self.held_bound = np.concatenate([self.held_bound, np.maximum(self.d, mv(self.C, self.x))], axis=1)
             self.held_of.append((self.i, h, h + k))
             self.allow.ops.append(("grow", k))
@@ -211,6 +223,7 @@ class BlockStack:
                 _Allowances(sub.size, self.n_levels, (self.allow, sub)),
                 self.eq_held,
                 self.held_of,
+                self.held_norm[sub],
             )
             self.parts.append(BlockStack(self.group, self.members[sub], self.opts, self.out, state))
         return self.parts
@@ -241,7 +254,7 @@ class BlockStack:
         B = self.members.size
         bound = np.zeros((B, self.n_levels))
         for lvl, lo, hi in self.held_of:
-            bound[:, lvl] += np.linalg.norm(row_allow[:, lo:hi], axis=1)
+            bound[:, lvl] += _norms(row_allow[:, lo:hi], 1)
         for j in self.eq_held:
             bound[:, j] += eq_allow[:, j]
         out.bound_sq += np.sum(bound * bound, axis=0)
