@@ -333,12 +333,14 @@ class StateGoal(FleetTask):
         robots = self.select_robots(lay.fleet)
         steps = self.select_steps(lay.horizon)
         if self.row_form == "lookahead":
-            comps = cached(
-                self.cache(lay),
-                ("components", self.component),
-                lambda: np.array([[lay.fleet[i].state_index(self.component)] for i in robots.tolist()], dtype=int),
-            )
-            return lookahead_equality(point, robots, steps, comps, self.value, self.name, cache=self.cache(lay))
+            cache = self.cache(lay)
+            key = ("lookahead rows", self.component, use_sparse(lay.n))
+            structure = cache.get(key)
+            if structure is None:
+                comps = np.array([[lay.fleet[i].state_index(self.component)] for i in robots.tolist()], dtype=int)
+                structure = cache[key] = _lookahead_structure(lay, robots, steps, comps)
+            # the rows of lookahead_equality(point, robots, steps, comps, self.value, ...)
+            return _lookahead_rows(point, structure, np.full(structure[3], self.value), self.name)
         key = ("rows", self.component, use_sparse(lay.n))
         A, gathers = cached(self.cache(lay), key, lambda: self._structure(lay, robots, steps))
         nominal = np.empty((robots.size, steps.size))
