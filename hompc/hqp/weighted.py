@@ -6,6 +6,7 @@ it. The paper compares the hierarchy against this baseline (Table I, Fig. 2, Tab
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -54,7 +55,7 @@ def _split_weight(w, name: str) -> tuple[float, float]:
     else:
         we = wi = float(w)
     for v in (we, wi):
-        if np.isnan(v) or v <= 0:
+        if math.isnan(v) or v <= 0:
             raise TaskError(f"task {name!r}: weight {v} must be positive (inf makes the task hard)")
     return we, wi
 
@@ -109,16 +110,17 @@ def solve_weighted(tasks, weights, *, backend="quadprog", sigma: float = 1e-6) -
     soft_A, soft_b, soft_C, soft_d = [np.zeros((0, n))], [np.zeros(0)], [np.zeros((0, n))], [np.zeros(0)]
     hard_A, hard_b, hard_C, hard_d = [np.zeros((0, n))], [np.zeros(0)], [np.zeros((0, n))], [np.zeros(0)]
     hard_names = []
-    for t, (we, wi) in zip(tasks, pairs):
-        if np.isinf(we):
+    for t, (we, wi) in zip(tasks, pairs):  # (we, wi are floats: math.isinf)
+        hard_eq, hard_ineq = math.isinf(we), math.isinf(wi)
+        if hard_eq:
             hard_A.append(t.A), hard_b.append(t.b)
         else:
             soft_A.append(we * t.A), soft_b.append(we * t.b)
-        if np.isinf(wi):
+        if hard_ineq:
             hard_C.append(t.C), hard_d.append(t.d)
         else:
             soft_C.append(wi * t.C), soft_d.append(wi * t.d)
-        if np.isinf(we) or np.isinf(wi):
+        if hard_eq or hard_ineq:
             hard_names.append(t.name)
     prob = WeightedProblem(
         A_soft=np.vstack(soft_A),
