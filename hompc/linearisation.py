@@ -30,7 +30,7 @@ from hompc.errors import TaskError
 from hompc.layout import Layout
 from hompc.models import DenseEvaluator, RobotModel
 
-__all__ = ["GroupPoint", "Lookahead", "LinearisationPoint", "Plan", "position_reach"]
+__all__ = ["GroupPoint", "Lookahead", "LinearisationPoint", "Plan", "gather_indices", "position_reach"]
 
 
 @dataclass
@@ -78,6 +78,19 @@ class Lookahead:
     next_states: np.ndarray
     A: np.ndarray
     B: np.ndarray
+    #: when the three arrays are views of one packed vector: that vector and the views' layout
+    #: (see :func:`gather_indices`), else ``None``
+    packed: tuple[np.ndarray, tuple] | None = field(default=None, repr=False, compare=False)
+
+
+def gather_indices(views: tuple) -> dict[str, np.ndarray]:
+    """For a packed layout (``Lookahead.packed[1]``): per array name, the index of each entry in the packed vector.
+
+    ``packed_vector.take(gather_indices(views)["A"][index])`` is ``A[index]`` (a gather, the same values).
+    """
+    size = max(hi for _, _, hi, _, _ in views)
+    where = np.arange(size)
+    return {name: where[lo:hi].reshape(shape).transpose(axes) for name, lo, hi, shape, axes in views}
 
 
 @dataclass
@@ -315,13 +328,17 @@ def _check_last_inputs(layout: Layout, last_inputs) -> list[np.ndarray | None]:
 _PACKED: WeakKeyDictionary = WeakKeyDictionary()
 
 
-def _linearise(model: RobotModel, kind: str, states: np.ndarray, inputs: np.ndarray, dt: float) -> dict:
+def _linearise(
+    model: RobotModel, kind: str, states: np.ndarray, inputs: np.ndarray, dt: float, keep_packed: list | None = None
+) -> dict:
     """``model.linearise_rollout`` (kind ``"rollout"``) or ``model.linearise_along`` (``"along"``).
 
     For a model that does not override those methods (or ``_unpack``), the mapped
     CasADi function is wrapped once in a function returning all seven outputs
-    stacked in one dense column: one conversion to numpy instead of seven. Same
-    function, same numbers; the pieces are unpacked by the model's ``_unpack``.
+    stacked in one dense column, evaluated through its buffer (:class:`~hompc.models.DenseEvaluator`).
+    Same function, same numbers; the arrays are views of that column with the layout of
+    ``RobotModel._unpack`` (:func:`_views`). ``keep_packed``: a list that receives
+    ``(column, layout)`` (only on this path).
     """
     method = "linearise_rollout" if kind == "rollout" else "linearise_along"
     cls = type(model)
@@ -341,11 +358,13 @@ def _linearise(model: RobotModel, kind: str, states: np.ndarray, inputs: np.ndar
         symbols = [ca.MX.sym(f"in{k}", fun.sparsity_in(k)) for k in range(fun.n_in())]
         outs = fun(*symbols)
         packed = ca.Function(f"packed_{kind}", symbols, [ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs])])
-        entry = per_model[key] = (DenseEvaluator(packed), _views(fun, m, nc, model.n_states, fns.nu))
-    packed, views = entry
+        entry = per_model[key] = (DenseEvaluator(packed), tuple(_views(fun, m, nc, model.n_states, fns.nu)))
+    evaluate, views = entry
     # the inputs are (ns, m) or (ns, m (nc+1)) and (nu, m nc), column-major: the C-order ravel
     # of states (m, ns) or (m, nc+1, ns) and of inputs (m, nc, nu)
-    flat = packed(states.reshape(-1), inputs.reshape(-1), dt)
+    flat = evaluate(states.reshape(-1), inputs.reshape(-1), dt)
+    if keep_packed is not None:  # the caller wants the vector and the layout too
+        keep_packed.append((flat, views))
     # views of disjoint parts of the fresh vector (writeable, as copies would be: the Jacobians
     # of this step, never taken for constant ones by hompc.tasks.base.constant_matrix)
     return {name: flat[lo:hi].reshape(shape).transpose(axes) for name, lo, hi, shape, axes in views}
@@ -397,8 +416,9 @@ def _lookahead(model: RobotModel, states: np.ndarray, inputs: np.ndarray, dt: fl
     exactly the lookahead. Same path (packed or affine) as the nominal linearisation.
     """
     shifted = np.concatenate([states[:, 1:], states[:, -1:]], axis=1)
-    out = _linearise(model, "along", shifted, inputs, dt)
-    return Lookahead(next_states=out["next_states"], A=out["A"], B=out["B"])
+    packed: list = []
+    out = _linearise(model, "along", shifted, inputs, dt, packed)
+    return Lookahead(next_states=out["next_states"], A=out["A"], B=out["B"], packed=packed[0] if packed else None)
 
 
 def _affine(fns, kind: str, states: np.ndarray, inputs: np.ndarray, dt: float) -> dict:

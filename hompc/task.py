@@ -199,7 +199,10 @@ class Task:
     @property
     def is_sparse(self) -> bool:
         """True if ``A`` or ``C`` is a ``scipy.sparse.csr_array``."""
-        return sp.issparse(self.A) or sp.issparse(self.C)
+        A, C = self.A, self.C
+        if type(A) is np.ndarray and type(C) is np.ndarray:  # the common case, without sparse's type check
+            return False
+        return sp.issparse(A) or sp.issparse(C)
 
     def dense(self) -> Task:
         """An equivalent task with dense ``A`` and ``C`` (``self`` when already dense)."""

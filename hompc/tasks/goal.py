@@ -29,7 +29,7 @@ from __future__ import annotations
 import numpy as np
 
 from hompc.errors import TaskError
-from hompc.linearisation import LinearisationPoint
+from hompc.linearisation import LinearisationPoint, gather_indices
 from hompc.task import Task
 from hompc.tasks.base import FleetTask, Scatter, cached, layout_cache, rows_task, scatter, use_sparse
 
@@ -149,7 +149,7 @@ def lookahead_equality(
 
 def _lookahead_rows(point: LinearisationPoint, structure, targets, name: str) -> Task:
     """The rows of :func:`lookahead_equality` from its cached structure (:func:`_lookahead_structure`)."""
-    pattern, gathers, n_rows, shape = structure
+    pattern, gathers, n_rows, shape, takes = structure
     target = np.asarray(targets, dtype=float)
     if target.shape != shape:
         target = np.broadcast_to(target, shape)
@@ -157,9 +157,20 @@ def _lookahead_rows(point: LinearisationPoint, structure, targets, name: str) ->
     values = []
     for g, at, rows_g, index_f, index_a in gathers:
         look = point.lookahead(g)
-        values += [look.A[index_a].ravel(), look.B[index_a].ravel()]
-        b[rows_g] = (target[at][:, None, :] - look.next_states[index_f]).ravel()
-    A = pattern(np.concatenate(values) if values else np.zeros(0))
+        if look.packed is None:
+            values += [look.A[index_a].ravel(), look.B[index_a].ravel()]
+            nxt = look.next_states[index_f]
+        else:  # the same entries, gathered from the packed vector the arrays are views of
+            flat, views = look.packed
+            hit = takes.get(g)
+            if hit is None or hit[0] is not views:
+                where = gather_indices(views)
+                ab = np.concatenate([where["A"][index_a].ravel(), where["B"][index_a].ravel()])
+                hit = takes[g] = (views, ab, where["next_states"][index_f])
+            values.append(flat.take(hit[1]))
+            nxt = flat.take(hit[2])
+        b[rows_g] = (target[at][:, None, :] - nxt).ravel()
+    A = pattern(np.concatenate(values) if len(values) > 1 else values[0] if values else np.zeros(0))
     return rows_task(name, point.layout.n, A=A, b=b)
 
 
@@ -216,7 +227,7 @@ def _lookahead_structure(lay, robots: np.ndarray, steps: np.ndarray, components:
         # A[index] (m_g, q, r, ns), B[index] (m_g, q, r, nu); b at the rows rows_g (flat)
         gathers.append((g, at, rows_g.ravel(), index_f, index_f))
     pattern = Scatter(n_rows, lay.n, np.concatenate(rows_all), np.concatenate(cols_all))
-    return pattern, gathers, n_rows, (m, r)
+    return pattern, gathers, n_rows, (m, r), {}  # {}: per group, gather indices into a packed lookahead
 
 
 class Goal(FleetTask):
