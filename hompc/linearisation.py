@@ -28,9 +28,9 @@ import numpy as np
 
 from hompc.errors import TaskError
 from hompc.layout import Layout
-from hompc.models import RobotModel
+from hompc.models import DenseEvaluator, RobotModel
 
-__all__ = ["GroupPoint", "Lookahead", "LinearisationPoint", "Plan", "position_reach"]
+__all__ = ["GroupPoint", "Lookahead", "LinearisationPoint", "Plan", "gather_indices", "position_reach"]
 
 
 @dataclass
@@ -78,6 +78,19 @@ class Lookahead:
     next_states: np.ndarray
     A: np.ndarray
     B: np.ndarray
+    #: when the three arrays are views of one packed vector: that vector and the views' layout
+    #: (see :func:`gather_indices`), else ``None``
+    packed: tuple[np.ndarray, tuple] | None = field(default=None, repr=False, compare=False)
+
+
+def gather_indices(views: tuple) -> dict[str, np.ndarray]:
+    """For a packed layout (``Lookahead.packed[1]``): per array name, the index of each entry in the packed vector.
+
+    ``packed_vector.take(gather_indices(views)["A"][index])`` is ``A[index]`` (a gather, the same values).
+    """
+    size = max(hi for _, _, hi, _, _ in views)
+    where = np.arange(size)
+    return {name: where[lo:hi].reshape(shape).transpose(axes) for name, lo, hi, shape, axes in views}
 
 
 @dataclass
@@ -205,12 +218,17 @@ class LinearisationPoint:
     @classmethod
     def _assemble(cls, layout, groups, dt, time, last_inputs) -> LinearisationPoint:
         nr, nc = layout.n_robots, layout.horizon
-        positions = np.full((nr, nc + 1, 2), np.nan)
-        velocities = np.full((nr, nc, 2), np.nan)
-        for group, gp in zip(layout.groups, groups):
-            if group.model.position is not None:
-                positions[gp.robots] = gp.states[:, :, list(group.model.position)]
-                velocities[gp.robots] = gp.velocity
+        pos = layout.groups[0].model.position if len(groups) == 1 else None
+        if pos is not None and pos[1] == pos[0] + 1:  # one type (robots 0..n_r-1 in order), adjacent position entries
+            positions = groups[0].states[:, :, pos[0] : pos[0] + 2].copy()
+            velocities = groups[0].velocity.copy()
+        else:
+            positions = np.full((nr, nc + 1, 2), np.nan)
+            velocities = np.full((nr, nc, 2), np.nan)
+            for group, gp in zip(layout.groups, groups):
+                if group.model.position is not None:
+                    positions[gp.robots] = gp.states[:, :, list(group.model.position)]
+                    velocities[gp.robots] = gp.velocity
         last = _check_last_inputs(layout, last_inputs)
         return cls(
             layout=layout,
@@ -289,6 +307,11 @@ def _check_last_inputs(layout: Layout, last_inputs) -> list[np.ndarray | None]:
         return [None] * nr
     if len(last_inputs) != nr:
         raise TaskError(f"{len(last_inputs)} last inputs for {nr} robots")
+    if all(
+        type(u) is np.ndarray and u.dtype == np.float64 and u.shape == (m.n_inputs,)
+        for m, u in zip(layout.fleet, last_inputs)
+    ):
+        return list(last_inputs)  # already what the loop below makes of them (the same values)
     last = []
     for i, (model, u) in enumerate(zip(layout.fleet, last_inputs)):
         if u is None:
@@ -305,20 +328,23 @@ def _check_last_inputs(layout: Layout, last_inputs) -> list[np.ndarray | None]:
 _PACKED: WeakKeyDictionary = WeakKeyDictionary()
 
 
-def _linearise(model: RobotModel, kind: str, states: np.ndarray, inputs: np.ndarray, dt: float) -> dict:
+def _linearise(
+    model: RobotModel, kind: str, states: np.ndarray, inputs: np.ndarray, dt: float, keep_packed: list | None = None
+) -> dict:
     """``model.linearise_rollout`` (kind ``"rollout"``) or ``model.linearise_along`` (``"along"``).
 
     For a model that does not override those methods (or ``_unpack``), the mapped
     CasADi function is wrapped once in a function returning all seven outputs
-    stacked in one dense column: one conversion to numpy instead of seven. Same
-    function, same numbers; the pieces are unpacked by the model's ``_unpack``.
+    stacked in one dense column, evaluated through its buffer (:class:`~hompc.models.DenseEvaluator`).
+    Same function, same numbers; the arrays are views of that column with the layout of
+    ``RobotModel._unpack`` (:func:`_views`). ``keep_packed``: a list that receives
+    ``(column, layout)`` (only on this path).
     """
     method = "linearise_rollout" if kind == "rollout" else "linearise_along"
     cls = type(model)
     if getattr(cls, method) is not getattr(RobotModel, method) or cls._unpack is not RobotModel._unpack:
         return getattr(model, method)(states, inputs, dt)
-    m, nc, nu = inputs.shape
-    ns = model.n_states
+    m, nc, _ = inputs.shape
     fns = model.functions
     if fns.affine:
         return _affine(fns, kind, states, inputs, float(dt))
@@ -332,18 +358,53 @@ def _linearise(model: RobotModel, kind: str, states: np.ndarray, inputs: np.ndar
         symbols = [ca.MX.sym(f"in{k}", fun.sparsity_in(k)) for k in range(fun.n_in())]
         outs = fun(*symbols)
         packed = ca.Function(f"packed_{kind}", symbols, [ca.vertcat(*[ca.vec(ca.densify(o)) for o in outs])])
-        entry = per_model[key] = (packed, [fun.size_out(k) for k in range(fun.n_out())])
-    packed, shapes = entry
-    if kind == "rollout":
-        args = (states.T, inputs.reshape(m * nc, nu).T, dt)
-    else:
-        args = (states.reshape(m * (nc + 1), ns).T, inputs.reshape(m * nc, nu).T, dt)
-    flat = packed(*args).full().reshape(-1)
-    pieces, start = [], 0
-    for rows, cols in shapes:  # ca.vec is column-major: each piece is its (rows, cols) matrix, transposed
-        pieces.append(flat[start : start + rows * cols].reshape(cols, rows).T)
-        start += rows * cols
-    return model._unpack(pieces, m, nc)
+        entry = per_model[key] = (DenseEvaluator(packed), tuple(_views(fun, m, nc, model.n_states, fns.nu)))
+    evaluate, views = entry
+    # the inputs are (ns, m) or (ns, m (nc+1)) and (nu, m nc), column-major: the C-order ravel
+    # of states (m, ns) or (m, nc+1, ns) and of inputs (m, nc, nu)
+    flat = evaluate(states.reshape(-1), inputs.reshape(-1), dt)
+    if keep_packed is not None:  # the caller wants the vector and the layout too
+        keep_packed.append((flat, views))
+    # views of disjoint parts of the fresh vector (writeable, as copies would be: the Jacobians
+    # of this step, never taken for constant ones by hompc.tasks.base.constant_matrix)
+    return {name: flat[lo:hi].reshape(shape).transpose(axes) for name, lo, hi, shape, axes in views}
+
+
+#: The arrays of :meth:`RobotModel._unpack` and the piece of the packed output each is: (name, piece layout).
+_PIECES = (
+    ("states", "states"),
+    ("next_states", "steps"),
+    ("A", "blocks_s"),
+    ("B", "blocks_u"),
+    ("velocity", "steps"),
+    ("velocity_ds", "blocks_s"),
+    ("velocity_du", "blocks_u"),
+)
+
+
+def _views(fun, m: int, nc: int, ns: int, nu: int) -> list[tuple]:
+    """How :meth:`RobotModel._unpack`'s arrays lie in the packed output of the mapped ``fun``: views, no copies.
+
+    Output ``k`` of ``fun`` is a (rows, m * steps * cols) matrix whose block ``(a, j)`` (robot
+    ``a``, step ``j``) holds columns ``(a steps + j) cols ..``; packed column-major (``ca.vec``),
+    its entry ``(r, (a steps + j) cols + c)`` is at ``((a steps + j) cols + c) rows + r``: the
+    C-order array (m, steps, cols, rows), axes swapped to (m, steps, rows, cols) (the same
+    values as ``_unpack``'s reshapes of each piece).
+    """
+    out, start = [], 0
+    for k, (name, layout) in enumerate(_PIECES):
+        rows, total = fun.size_out(k)
+        size = rows * total
+        if layout == "states":  # (ns, m (nc+1)) -> (m, nc+1, ns)
+            shape, axes = (m, nc + 1, rows), (0, 1, 2)
+        elif layout == "steps":  # (r, m nc) -> (m, nc, r)
+            shape, axes = (m, nc, rows), (0, 1, 2)
+        else:  # (r, m nc cols) -> (m, nc, r, cols)
+            cols = ns if layout == "blocks_s" else nu
+            shape, axes = (m, nc, cols, rows), (0, 1, 3, 2)
+        out.append((name, start, start + size, shape, axes))
+        start += size
+    return out
 
 
 def _lookahead(model: RobotModel, states: np.ndarray, inputs: np.ndarray, dt: float) -> Lookahead:
@@ -355,8 +416,9 @@ def _lookahead(model: RobotModel, states: np.ndarray, inputs: np.ndarray, dt: fl
     exactly the lookahead. Same path (packed or affine) as the nominal linearisation.
     """
     shifted = np.concatenate([states[:, 1:], states[:, -1:]], axis=1)
-    out = _linearise(model, "along", shifted, inputs, dt)
-    return Lookahead(next_states=out["next_states"], A=out["A"], B=out["B"])
+    packed: list = []
+    out = _linearise(model, "along", shifted, inputs, dt, packed)
+    return Lookahead(next_states=out["next_states"], A=out["A"], B=out["B"], packed=packed[0] if packed else None)
 
 
 def _affine(fns, kind: str, states: np.ndarray, inputs: np.ndarray, dt: float) -> dict:

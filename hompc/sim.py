@@ -28,6 +28,7 @@ from tqdm import tqdm
 
 from hompc.errors import SolverError, TaskError
 from hompc.linearisation import check_states
+from hompc.models import RobotModel
 from hompc.mpc import HOMPC, as_task_levels, find_task, move_above, move_into
 from hompc.tasks.base import FleetTask
 from hompc.tasks.goal import Goal
@@ -219,6 +220,11 @@ class Battery(Event):
         if find_task(mpc.levels, self.above) is None:
             raise TaskError(f"Battery: task {self.above.name!r} is not in the priorities")
         self.charge = self.initial.copy()
+        # per charging robot: its position entries (a slice when they are adjacent) and its station
+        self._where = []
+        for r in self.robots:
+            pos = mpc.fleet[r].position
+            self._where.append(slice(pos[0], pos[0] + 2) if pos[1] == pos[0] + 1 else list(pos))
         self.charging = np.zeros(len(self.robots), dtype=bool)
         self._home: dict[int, tuple[FleetTask, ...]] = {}
         self._history = [self.charge.copy()]
@@ -260,9 +266,10 @@ class Battery(Event):
 
     def after_step(self, t, dt, states, inputs, new_states, mpc) -> list[EventRecord]:
         for a, r in enumerate(self.robots):
-            pos = mpc.fleet[r].position
-            moved = float(np.linalg.norm(new_states[r][list(pos)] - states[r][list(pos)]))
-            if np.linalg.norm(new_states[r][list(pos)] - self._station(r)) <= self.station_radius:
+            pos = self._where[a]
+            now = new_states[r][pos]
+            moved = float(np.linalg.norm(now - states[r][pos]))
+            if np.linalg.norm(now - self._station(r)) <= self.station_radius:
                 self.charge[a] = min(1.0, self.charge[a] + dt * self.charge_rate)
             else:
                 self.charge[a] = max(0.0, self.charge[a] - dt * self.idle_drain - self.motion_drain * moved)
@@ -361,10 +368,18 @@ def plant_step(mpc: HOMPC, states: list[np.ndarray], inputs: list[np.ndarray], s
     """Advance every robot's continuous model by one control period (one mapped call per type)."""
     out: list[np.ndarray | None] = [None] * len(states)
     for group in mpc.layout.groups:
-        idx = group.robots
-        new = group.model.plant_step(
-            np.stack([states[i] for i in idx]), np.stack([inputs[i] for i in idx]), mpc.dt, substeps
-        )
+        idx = group.robots.tolist()
+        model = group.model
+        if type(model).plant_step is RobotModel.plant_step:
+            # the model's own plant function, without the shape checks of RobotModel.plant_step:
+            # the states and inputs of a closed loop have the model's sizes (the same call)
+            plant = model.functions.plant_evaluator(int(substeps), len(idx))
+            flat = plant(np.concatenate([states[i] for i in idx]), np.concatenate([inputs[i] for i in idx]), mpc.dt)
+            new = flat.reshape(len(idx), model.n_states)
+        else:
+            new = model.plant_step(
+                np.stack([states[i] for i in idx]), np.stack([inputs[i] for i in idx]), mpc.dt, substeps
+            )
         for a, i in enumerate(idx):
             out[i] = new[a]
     return out
