@@ -123,6 +123,20 @@ def test_kpis_and_timing_cover_every_step(swaps):
     assert t["peak_rss_mb"] > 10
 
 
+def test_goals_closer_than_the_safety_distance_are_counted_unreachable():
+    """The 2-degree jitter brings neighbours' goals closer than d_s + 0.2 m from about N = 80 on."""
+    from hompc.scenarios.circle_swap import reachable_goals
+
+    assert reachable_goals(Parameters(n_robots=1)).tolist() == [True]
+    assert reachable_goals(Parameters(n_robots=60)).all()
+    reach = reachable_goals(Parameters(n_robots=100))
+    goals = goal_positions(Parameters(n_robots=100))
+    D = np.linalg.norm(goals[:, None] - goals[None], axis=-1)
+    np.fill_diagonal(D, np.inf)
+    assert np.array_equal(reach, D.min(axis=1) >= 0.7)
+    assert 0 < np.count_nonzero(~reach) < 100
+
+
 def test_strict_priority_is_checked_and_holds_on_every_step(swaps):
     """check_priority() runs after every step of a hierarchical swap (outside the timed step) and passes."""
     for res in swaps.values():

@@ -108,7 +108,13 @@ start included), ``goals_reached`` (robots within 0.1 m of their goal at the end
 ``time_all_goals_s`` (first sample at which every robot is within 0.1 m of its goal;
 ``None`` if never), ``max_final_goal_error_m``, and the largest slack of the collision
 level (``max_collision_slack``, the norm of its rows' violation; ``collision_slack`` in
-the signals, per step). ``timing`` adds to the other scenarios' keys the whole MPC step,
+the signals, per step). ``goals_reachable`` counts the robots whose goal is at least
+``d_s + 2 x 0.1`` m from every other goal: two goals closer than that cannot both be
+reached while the robots keep ``d_s``. The 2-degree jitter makes such pairs from about
+``N = 80`` on (13 pairs at ``N = 100``, seed 0), so there ``goals_reached`` cannot reach ``N``;
+``reachable_goals_reached`` counts the others. Strict priority is checked after every
+step (:class:`~hompc.sim.PriorityCheck`): ``priority_checked_steps``, ``priority_failed_steps``.
+``timing`` adds to the other scenarios' keys the whole MPC step,
 measured state to applied input, over every step of the run: ``step_median_ms``,
 ``step_p95_ms``, ``step_max_ms``, ``rtf_median``, ``rtf_p95``, ``rtf_max`` (step time / dt)
 and ``peak_rss_mb`` (the process's peak resident memory).
@@ -461,6 +467,19 @@ def collision_slack(sim: SimulationResult) -> np.ndarray:
     return sim.level_series("collision avoidance")[1]
 
 
+def reachable_goals(p: Parameters) -> np.ndarray:
+    """(N,) whether robot ``i``'s goal is at least ``d_s + 2 reach_tolerance`` from every other goal.
+
+    Two goals closer than that cannot both be reached while their robots keep ``d_s`` apart.
+    """
+    goals = goal_positions(p)
+    if goals.shape[0] < 2:
+        return np.ones(goals.shape[0], dtype=bool)
+    G = np.linalg.norm(goals[:, None] - goals[None], axis=-1)
+    np.fill_diagonal(G, np.inf)
+    return G.min(axis=1) >= p.safety_distance_m + 2 * p.reach_tolerance_m
+
+
 def kpis(sim: SimulationResult, p: Parameters) -> dict:
     """The KPIs of the swap (see the module docstring)."""
     goals = goal_positions(p)
@@ -475,6 +494,9 @@ def kpis(sim: SimulationResult, p: Parameters) -> dict:
         "time_all_goals_s": float(sim.times[first[0]]) if first.size else None,
         "max_final_goal_error_m": float(error[-1].max()),
     }
+    reachable = reachable_goals(p)
+    out["goals_reachable"] = int(np.count_nonzero(reachable))
+    out["reachable_goals_reached"] = int(np.count_nonzero(reachable & (error[-1] <= p.reach_tolerance_m)))
     if p.n_robots > 1:
         _, D = sim.pair_distances()
         out["min_inter_robot_distance_m"] = float(D.min())
