@@ -132,8 +132,8 @@ def solve_hierarchical(
             whose robots interact, e.g. collision avoidance between all pairs);
             ``True`` always; ``False`` never. Needs ``fast_paths``.
         warm: a dict the caller keeps from one call to the next (an MPC keeps one per
-            controller; :class:`hompc.HOMPC` does). The sparse steps remember in it the rows
-            each level's QP found active and start the next call's working sets with the rows
+            controller; :class:`hompc.HOMPC` does). The sparse steps remember in it each
+            level's final working rows and start the next call's working sets with the rows
             of the same pattern (:func:`hompc.hqp.components.row_keys`). Only the order in
             which rows join changes, not the optimum. ``None``: start cold.
 

@@ -45,9 +45,9 @@ def solve_sparse_level(w) -> LevelAnswer:
     end is the same whatever the order, since the loop stops only when no row left out is
     violated; a component whose rows did not change keeps its answer.
 
-    **Warm start** (``opts.warm``, a dict kept across MPC steps): the rows active at the end
-    are remembered under the level, by :func:`row_keys`; the next call seeds the working set
-    with the rows of the same keys. Only the order in which rows join changes, not the end.
+    **Warm start** (``opts.warm``, a dict kept across MPC steps): the final working rows are
+    remembered under the level, by :func:`row_keys`; the next call seeds the working set with
+    the rows of the same keys. Only the order in which rows join changes, not the end.
     """
     opts, A, b, C, d, x, N, h, k = w.opts, w.A, w.b, w.C, w.d, w.x, w.N, w.h, w.k
     M = A if N is None else (A @ N).tocsr()
@@ -78,12 +78,10 @@ def solve_sparse_level(w) -> LevelAnswer:
     for _ in range(SPARSE_ROUNDS):
         z, labels = lv.round()
         dx = z if N is None else N @ z
-        held_new = held_x + w.C_all[:h] @ dx
-        own_new = own_x + C @ dx
-        add_h = ~lv.work_h & lv.movable & (held_new > bound + tol * scale)
-        add_c = ~lv.work_c & (own_new > d)
+        add_h = ~lv.work_h & lv.movable & (held_x + w.C_all[:h] @ dx > bound + tol * scale)
+        add_c = ~lv.work_c & (own_x + C @ dx > d)
         if not (add_h.any() or add_c.any()):
-            lv.remember(keys, held_new, own_new)
+            lv.remember(keys)
             return LevelAnswer(z, tol, ", ".join(sorted(lv.solvers)), None, dx)
         lv.add(add_h, add_c, labels)
     lv.work_h = lv.movable.copy()
@@ -143,15 +141,18 @@ class _SparseLevel:
             self.work_c |= seen[w.h :]
         return keys
 
-    def remember(self, keys, held_new: np.ndarray, own_new: np.ndarray) -> None:
-        """Keep the keys of the working rows that are active at the answer (for :meth:`warm_start`)."""
+    def remember(self, keys) -> None:
+        """Keep the keys of the final working rows (for :meth:`warm_start`).
+
+        The whole working set, not only the rows active at the answer: the rows that an
+        intermediate answer violated come back at the next step too. Measured on the crowded
+        first 250 steps of a 100-robot omni swap (CPU time per step): p95 335 -> 188 ms, max
+        624 -> 304 ms against the active rows only (20 mixed robots: median 60 -> 55 ms, p95
+        139 -> 152 ms).
+        """
         if keys is None:
             return
-        w = self.w
-        near = 1e-9 * self.scale
-        active_h = self.work_h & (held_new >= w.bound_all[: w.h] - near)
-        active_c = self.work_c & (own_new >= w.d - 1e-9 * np.maximum(1.0, np.abs(w.d)))
-        w.opts.warm[w.i] = keys[np.concatenate([active_h, active_c])]
+        self.w.opts.warm[self.w.i] = keys[np.concatenate([self.work_h, self.work_c])]
 
     def add(self, add_h, add_c, labels) -> None:
         """Grow the working sets: violated rows inside one component first."""
