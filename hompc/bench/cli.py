@@ -13,8 +13,17 @@ from hompc.bench.problems import MPC_SETS
 from hompc.bench.rtf import RTF_HORIZONS, RTF_ROBOTS, _rtf_child, bench_rtf
 from hompc.bench.runner import _emit
 from hompc.bench.solvers import _solvers_child, bench_solvers
+from hompc.bench.swap import SWAP_BUDGET_S, SWAP_FLEETS, SWAP_METHODS, SWAP_ROBOTS, _swap_child
 from hompc.bench.table2 import _table2_child, bench_table2
-from hompc.bench.tables import format_authors, format_rtf, format_solvers, format_table2
+from hompc.bench.tables import format_authors, format_rtf, format_solvers, format_swap, format_table2
+
+#: The scenarios of ``bench rtf``: Fig. 7's coverage fleet (the default) and the coupled swap.
+RTF_SCENARIOS = ("coverage", "circle-swap")
+#: Defaults of ``bench rtf`` per scenario (``None`` on the command line: take these).
+_RTF_DEFAULTS = {
+    "coverage": {"robots": list(RTF_ROBOTS), "horizons": list(RTF_HORIZONS), "budget": 60.0, "steps": 10, "warmup": 1},
+    "circle-swap": {"robots": list(SWAP_ROBOTS), "horizons": [4], "budget": SWAP_BUDGET_S},
+}
 
 
 def _child(case: dict) -> list[dict]:
@@ -23,6 +32,8 @@ def _child(case: dict) -> list[dict]:
         return [_table2_child(case)]
     if kind == "rtf":
         return [_rtf_child(case)]
+    if kind == "swap":
+        return [_swap_child(case)]
     if kind == "solvers":
         return _solvers_child(case)
     raise ValueError(f"unknown benchmark case kind {kind!r}")
@@ -51,13 +62,34 @@ def _add_commands(p: argparse.ArgumentParser) -> None:
     q = bsub.add_parser("table2", help="Table II: whole runs, hierarchical and weighted")
     q.add_argument("--repeats", type=int, default=3)
     common(q)
-    q = bsub.add_parser("rtf", help="Fig. 7: real-time factor over fleet size and horizon")
-    q.add_argument("--robots", type=int, nargs="+", default=list(RTF_ROBOTS))
-    q.add_argument("--horizons", type=int, nargs="+", default=list(RTF_HORIZONS))
-    q.add_argument("--steps", type=int, default=10, help="timed MPC steps per cell")
-    q.add_argument("--warmup", type=int, default=1, help="untimed MPC steps first")
-    q.add_argument("--budget", type=float, default=60.0, help="seconds per cell before it is stopped")
-    q.add_argument("--backend", default="quadprog")
+    q = bsub.add_parser(
+        "rtf", help="Fig. 7: real-time factor over fleet size and horizon; --scenario circle-swap: coupled fleets"
+    )
+    q.add_argument(
+        "--scenario",
+        choices=RTF_SCENARIOS,
+        default="coverage",
+        help="coverage (Fig. 7, default: a few steps per cell) or circle-swap (beyond the paper: whole runs)",
+    )
+    q.add_argument(
+        "--robots", type=int, nargs="+", help=f"fleet sizes (default {RTF_ROBOTS}; circle-swap {SWAP_ROBOTS})"
+    )
+    q.add_argument("--horizons", type=int, nargs="+", help=f"n_c (default {RTF_HORIZONS}; circle-swap 4)")
+    q.add_argument("--steps", type=int, help="coverage: timed MPC steps per cell (default 10)")
+    q.add_argument("--warmup", type=int, help="coverage: untimed MPC steps first (default 1)")
+    q.add_argument(
+        "--budget",
+        type=float,
+        help=f"seconds per cell (case) before it is stopped (default 60; circle-swap {SWAP_BUDGET_S:g})",
+    )
+    q.add_argument("--backend", default="quadprog", help="coverage: QP backend")
+    q.add_argument("--fleet", nargs="+", choices=SWAP_FLEETS, help="circle-swap: fleets (default omni)")
+    q.add_argument("--methods", nargs="+", choices=SWAP_METHODS, help="circle-swap: methods (default both)")
+    q.add_argument("--seeds", type=int, nargs="+", help="circle-swap: jitter seeds (default 0)")
+    q.add_argument("--duration", type=float, help="circle-swap: simulated seconds (default: the scenario's 2R/2 + 10)")
+    q.add_argument(
+        "--merge", action="store_true", help="circle-swap: merge into the --json file, replacing the same cases"
+    )
     common(q)
     q = bsub.add_parser("solvers", help="every QP backend on the same problems: speed and per-level accuracy")
     q.add_argument("--cases", type=int, default=100, help="random hierarchies")
@@ -98,13 +130,19 @@ def run_command(args) -> int:
         )
         if npz:
             print(f"wrote {write_trajectories(trajectories, npz)}")
+    elif args.bench == "rtf" and args.scenario == "circle-swap":
+        return _run_swap(args, t0)
     elif args.bench == "rtf":
+        _only_for(args, "coverage", fleet="--fleet", methods="--methods", seeds="--seeds", duration="--duration")
+        if args.merge:
+            raise SystemExit("bench rtf: --merge applies to --scenario circle-swap only")
+        defaults = _RTF_DEFAULTS["coverage"]
         records = bench_rtf(
-            robots=args.robots,
-            horizons=args.horizons,
-            steps=args.steps,
-            warmup=args.warmup,
-            budget_s=args.budget,
+            robots=_robots(args.robots or defaults["robots"]),
+            horizons=args.horizons or defaults["horizons"],
+            steps=defaults["steps"] if args.steps is None else args.steps,
+            warmup=defaults["warmup"] if args.warmup is None else args.warmup,
+            budget_s=defaults["budget"] if args.budget is None else args.budget,
             workers=args.workers,
             scheduler=args.scheduler,
             backend=args.backend,
@@ -118,6 +156,51 @@ def run_command(args) -> int:
     print(text)
     print(f"bench {args.bench}: {time.perf_counter() - t0:.1f} s")
     _write_json(records, args.json)
+    return 0
+
+
+def _only_for(args, scenario: str, **options: str) -> None:
+    """Stop with a clear message if an option of the other scenario was given."""
+    given = [flag for name, flag in options.items() if getattr(args, name) is not None]
+    if given:
+        other = next(s for s in RTF_SCENARIOS if s != scenario)
+        raise SystemExit(f"bench rtf: {', '.join(given)} applies to --scenario {other} only, not {scenario}")
+
+
+def _robots(robots) -> list[int]:
+    bad = [n for n in robots if n < 1]
+    if bad:
+        raise SystemExit(f"bench rtf: --robots must be integers >= 1, got {bad[0]}")
+    return list(robots)
+
+
+def _run_swap(args, t0: float) -> int:
+    """``bench rtf --scenario circle-swap``: whole runs, the JSON document and its side ``.npz``."""
+    from hompc.bench.swap import bench_swap, growth_fits, target_rows, write_swap
+
+    _only_for(args, "circle-swap", steps="--steps", warmup="--warmup")
+    if args.merge and not args.json:
+        raise SystemExit("bench rtf: --merge needs --json OUT (the file to merge into)")
+    defaults = _RTF_DEFAULTS["circle-swap"]
+    (horizon, *more) = args.horizons or defaults["horizons"]
+    if more:
+        raise SystemExit("bench rtf --scenario circle-swap: give one horizon (the scenario's n_c is 4)")
+    records, steps = bench_swap(
+        robots=_robots(args.robots or defaults["robots"]),
+        fleets=args.fleet or ["omni"],
+        methods=args.methods or list(SWAP_METHODS),
+        seeds=args.seeds or [0],
+        horizon=horizon,
+        duration_s=args.duration,
+        budget_s=defaults["budget"] if args.budget is None else args.budget,
+        workers=args.workers,
+        scheduler=args.scheduler,
+    )
+    print(format_swap(records, growth_fits(records), target_rows(records)))
+    print(f"bench rtf --scenario circle-swap: {time.perf_counter() - t0:.1f} s")
+    if args.json:
+        for path in write_swap(args.json, records, steps, merge=args.merge):
+            print(f"wrote {path}")
     return 0
 
 

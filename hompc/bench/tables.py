@@ -167,3 +167,61 @@ def format_solvers(records: Sequence[dict]) -> str:
         "(hompc.check.level_disagreement); time per hierarchy, best of repeats"
     )
     return tabulate(rows, head, tablefmt="simple", disable_numparse=True) + "\n" + note
+
+
+def format_swap(records: Sequence[dict], growth: Sequence[dict] = (), targets: Sequence[dict] = ()) -> str:
+    """``bench rtf --scenario circle-swap``: step percentiles over the run and the crowded phase, KPIs, status."""
+    from tabulate import tabulate
+
+    rows = []
+    for r in records:
+        c, rows_kept = r["crowded"], r["collision_rows"]
+        lower = "> " if r.get("step_max_is_lower_bound") else ""
+        rows.append(
+            [
+                r["fleet"],
+                r["method"][:4],
+                r["n_r"],
+                f"{r['steps']}/{r.get('steps_planned') or '-'}",
+                _fmt(r["step_median_ms"], ".1f"),
+                _fmt(r["step_p95_ms"], ".1f"),
+                lower + _fmt(r["step_max_ms"], ".0f"),
+                _fmt(r["rtf_median"], ".3g"),
+                _fmt(r["rtf_p95"], ".3g"),
+                _fmt(c["step_median_ms"], ".1f"),
+                _fmt(c["step_p95_ms"], ".1f"),
+                c["steps"],
+                f"{_fmt(rows_kept['kept_max'], 'd')}/{_fmt(rows_kept['all_pairs'], 'd')}",
+                f"{_fmt(r['goals_reached'], 'd')}/{r['n_r']}",
+                _fmt(r["min_inter_robot_distance_m"], ".3f"),
+                {True: "yes", False: "NO", None: "-"}[r["priority"]["passed_every_step"]],
+                _fmt(r["peak_rss_mb"], ".0f"),
+                _fmt(r["elapsed_s"], ".0f"),
+                r["status"],
+            ]
+        )
+    head = ["fleet", "meth", "N", "steps", "med ms", "p95 ms", "max ms", "RTF med", "RTF p95"]
+    head += [
+        "crowd med",
+        "crowd p95",
+        "crowd n",
+        "rows kept/all",
+        "goals",
+        "min d [m]",
+        "prio",
+        "MB",
+        "case s",
+        "status",
+    ]
+    text = tabulate(rows, head, tablefmt="simple", disable_numparse=True)
+    text += "\nRTF = step time / dt over every step of the run; crowd = " + (
+        records[0]["crowded"]["definition"] if records else "the crowded phase"
+    )
+    for g in growth:
+        text += (
+            f"\ngrowth, {g['fleet']} {g['method']}: crowded median ~ N^{g['slope']:.2f} "
+            f"(N = {', '.join(map(str, g['robots']))})"
+        )
+    for t in targets:
+        text += f"\ntarget {t['target']}: {t['note']}"
+    return text

@@ -1,0 +1,604 @@
+"""``bench rtf --scenario circle-swap``: whole circle-swap runs (beyond the paper), one fresh process per case.
+
+A case is one closed-loop run of :mod:`hompc.scenarios.circle_swap`: ``(n_r, fleet, method,
+seed)``, at the scenario's ``n_c = 4`` and ``dt = 0.05`` s unless overridden. The child
+(:func:`_swap_child`) runs the scenario's own controller (:func:`~hompc.scenarios.circle_swap.build`)
+through :func:`hompc.sim.simulate` with one extra event, :class:`StepRecorder`, which reads
+after every step what the step left behind and prints it as one progress line:
+
+* ``step_s``: :attr:`hompc.mpc.StepResult.step_time`, measured state to applied input;
+* ``rows_kept`` and ``rows_all``: the collision rows that the reach bound of
+  :class:`~hompc.tasks.CollisionAvoidance` kept, and the rows of all pairs (the sum of
+  ``last_rows`` over the swap's collision tasks);
+* ``centre_fraction``: the share of robots whose measured position (the state the step
+  started from) lies within ``R / 2`` of the circle's centre;
+* ``min_distance_m``: the smallest pair distance of the plant after the step;
+* ``priority_ok``: whether :meth:`~hompc.HierarchicalSolution.check_priority` passed
+  (``None`` for the weighted baseline, which has no priorities to check). It is called after
+  the step's timer stopped, so it costs wall time but not step time.
+
+The parent (:func:`bench_swap`) builds the record from those lines, so a case stopped by its
+budget still reports the percentiles of the steps it finished (its status says so).
+
+**The crowded phase** (:data:`CROWDED_DEFINITION`): the steps whose measured state has at least
+half of the robots within ``R / 2`` of the centre. The starts are on the circle of radius ``R``
+and the goals too, so the first and last steps are never crowded; every path crosses the
+centre, so the crowd forms there. It is a property of the measured states only, the same for
+both methods and for every solver.
+
+Growth (:func:`growth_fit`): the least-squares slope of ``log(crowded median step time)``
+against ``log N`` over the finished cases of one fleet and method. The paper expects 2
+(quadratic in the fleet); 1 is linear.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from hompc.bench.machine import _meta, _own_peak_rss_mb
+from hompc.bench.runner import _emit, sweep
+from hompc.errors import TaskError
+
+__all__ = [
+    "SWAP_ROBOTS",
+    "SWAP_FLEETS",
+    "SWAP_METHODS",
+    "SWAP_BUDGET_S",
+    "CROWDED_ROBOT_FRACTION",
+    "CROWDED_RADIUS_FRACTION",
+    "CROWDED_DEFINITION",
+    "TARGET_SWAP",
+    "StepRecorder",
+    "swap_case_id",
+    "swap_cases",
+    "bench_swap",
+    "crowded_mask",
+    "growth_fit",
+    "growth_fits",
+    "target_rows",
+    "merge_swap",
+    "swap_document",
+    "write_swap",
+    "load_swap",
+]
+
+#: Fleet sizes of the default sweep (the issue's).
+SWAP_ROBOTS = (10, 20, 40, 100, 200)
+#: The fleets of the scenario.
+SWAP_FLEETS = ("omni", "mixed")
+#: The strict hierarchy and its weighted baseline.
+SWAP_METHODS = ("hierarchical", "weighted")
+#: Seconds per case (a whole run) before it is stopped.
+SWAP_BUDGET_S = 900.0
+
+#: A step is crowded when at least this share of the robots ...
+CROWDED_ROBOT_FRACTION = 0.5
+#: ... is within this fraction of the circle radius ``R`` of the centre (measured state).
+CROWDED_RADIUS_FRACTION = 0.5
+CROWDED_DEFINITION = (
+    f"steps whose measured state has at least {CROWDED_ROBOT_FRACTION:.0%} of the robots within "
+    f"{CROWDED_RADIUS_FRACTION:g} R of the centre (R: the circle radius)"
+)
+
+#: The issue's targets (hierarchical method, ``OPENBLAS_NUM_THREADS=1``, one core).
+TARGET_SWAP = (
+    {"n_r": 100, "fleet": "omni", "key": "rtf_p95", "below": 1.0},
+    {"n_r": 100, "fleet": "omni", "key": "rtf_median", "below": 0.5},
+    {"n_r": 50, "fleet": "mixed", "key": "rtf_p95", "below": 1.0},
+    {"n_r": 40, "fleet": "omni", "key": "rtf_p95", "below": 0.25},
+)
+#: Targets for every run: no pair closer than ``d_s - 1 mm``, every goal reached, memory.
+TARGET_EVERY_RUN = {"min_distance_m_at_least": 0.5 - 1e-3, "peak_rss_mb_below": 2048.0}
+
+
+# -- the child ------------------------------------------------------------------------------
+
+
+class StepRecorder:
+    """An event of :func:`hompc.sim.simulate` (the hooks of :class:`hompc.sim.Event`) that records each step.
+
+    Args:
+        collision_tasks: the swap's :class:`~hompc.tasks.CollisionAvoidance` tasks.
+        radius_m: the circle radius ``R``.
+        emit: print one JSON progress line per step (the benchmark child does).
+        check_priority: call ``check_priority()`` on every hierarchical step.
+
+    After the run, :attr:`rows` holds one dict per step (see the module docstring).
+    """
+
+    def __init__(self, collision_tasks, radius_m: float, *, emit: bool = False, check_priority: bool = True) -> None:
+        self.collision_tasks = tuple(collision_tasks)
+        self.radius_m = float(radius_m)
+        self.emit = emit
+        self.check = check_priority
+        self.rows: list[dict] = []
+
+    def start(self, mpc, states, t0) -> None:
+        self.rows = []
+
+    def before_step(self, t, states, mpc) -> list:
+        return []
+
+    def signals(self) -> dict:
+        return {}
+
+    def after_step(self, t, dt, states, inputs, new_states, mpc) -> list:
+        res = mpc.last_result
+        kept = sum(task.last_rows[0] for task in self.collision_tasks)
+        total = sum(task.last_rows[1] for task in self.collision_tasks)
+        before = _positions(mpc, states)
+        after = _positions(mpc, new_states)
+        row = {
+            "k": len(self.rows),
+            "t": float(t),
+            "step_s": float(res.step_time),
+            "setup_s": float(res.setup_time),
+            "solve_s": float(res.solve_time),
+            "rows_kept": int(kept),
+            "rows_all": int(total),
+            "centre_fraction": float(
+                np.mean(np.linalg.norm(before, axis=1) <= CROWDED_RADIUS_FRACTION * self.radius_m)
+            ),
+            "min_distance_m": _min_distance(after),
+            "priority_ok": None,
+        }
+        check = getattr(res.solution, "check_priority", None)
+        if self.check and check is not None:
+            try:
+                check()
+                row["priority_ok"] = True
+            except Exception as exc:  # noqa: BLE001 - a failed check is reported, the run goes on
+                row["priority_ok"] = False
+                row["priority_error"] = str(exc)[:300]
+        if self.emit:
+            _emit({**row, "peak_rss_mb": _own_peak_rss_mb()})
+        self.rows.append(row)
+        return []
+
+
+def _positions(mpc, states) -> np.ndarray:
+    return np.array([np.asarray(s)[list(m.position)] for m, s in zip(mpc.fleet, states)], dtype=float)
+
+
+def _min_distance(P: np.ndarray) -> float | None:
+    if P.shape[0] < 2:
+        return None
+    i, j = np.triu_indices(P.shape[0], k=1)
+    return float(np.min(np.linalg.norm(P[i] - P[j], axis=1)))
+
+
+def _parameters(case: dict):
+    from hompc.scenarios import circle_swap as cs
+
+    overrides = {"n_robots": int(case["n_r"]), "fleet": case["fleet"], "seed": int(case.get("seed", 0))}
+    if case.get("n_c") is not None:
+        overrides["horizon"] = int(case["n_c"])
+    if case.get("duration_s") is not None:
+        overrides["duration_s"] = float(case["duration_s"])
+    return cs.Parameters(**overrides)
+
+
+def _swap_child(case: dict) -> dict:
+    """Run one whole swap; print a progress line per step; return the KPIs (the parent builds the record)."""
+    from hompc.scenarios import circle_swap as cs
+    from hompc.sim import simulate
+
+    p = _parameters(case)
+    mpc, tasks = cs.build(case["method"], float(case.get("kappa", 10.0)), p)
+    states = cs.initial_states(p, list(mpc.fleet))
+    _emit(
+        {
+            "ready": True,
+            "n": int(mpc.layout.n),
+            "steps_planned": int(round(p.duration / p.dt_s)),
+            "radius_m": p.radius,
+            "dt": p.dt_s,
+            "n_c": p.horizon,
+            "duration_s": p.duration,
+            "safety_distance_m": p.safety_distance_m,
+            "initial_min_distance_m": _min_distance(_positions(mpc, states)),
+            "peak_rss_mb": _own_peak_rss_mb(),
+        }
+    )
+    recorder = StepRecorder(tasks["collision"], p.radius, emit=True, check_priority=case.get("check_priority", True))
+    sim = simulate(mpc, states, p.duration, substeps=p.substeps, events=[recorder], progress=False)
+    return {"kpis": cs.kpis(sim, p), "peak_rss_mb": _own_peak_rss_mb(), **_meta()}
+
+
+# -- the parent -----------------------------------------------------------------------------
+
+
+def swap_case_id(n_r: int, fleet: str, method: str, seed: int = 0, n_c: int = 4) -> str:
+    """The key of a case in the records and the side ``.npz``: ``omni-n40-c4-hierarchical-s0``."""
+    return f"{fleet}-n{int(n_r)}-c{int(n_c)}-{method}-s{int(seed)}"
+
+
+def _check_choice(name: str, values, choices) -> list:
+    values = list(values)
+    bad = [v for v in values if v not in choices]
+    if bad:
+        raise TaskError(f"bench rtf --scenario circle-swap: {name} {bad[0]!r} is not one of {', '.join(choices)}")
+    return values
+
+
+def swap_cases(
+    robots: Sequence[int] = SWAP_ROBOTS,
+    fleets: Sequence[str] = ("omni",),
+    methods: Sequence[str] = SWAP_METHODS,
+    seeds: Sequence[int] = (0,),
+    *,
+    horizon: int = 4,
+    duration_s: float | None = None,
+    budget_s: float | None = SWAP_BUDGET_S,
+    kappa: float = 10.0,
+    check_priority: bool = True,
+) -> list[dict]:
+    """The cases, largest fleets first (they set the wall time).
+
+    Raises:
+        TaskError: an unknown fleet or method, or ``N < 1``, naming the value and the choices.
+    """
+    fleets = _check_choice("fleet", fleets, SWAP_FLEETS)
+    methods = _check_choice("method", methods, SWAP_METHODS)
+    robots = list(robots)
+    for n in robots:
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+            raise TaskError(f"bench rtf --scenario circle-swap: robots must be integers >= 1, got {n!r}")
+    if duration_s is not None and not duration_s > 0:
+        raise TaskError(f"bench rtf --scenario circle-swap: duration must be positive, got {duration_s!r}")
+    cases = []
+    for n in robots:
+        for fleet in fleets:
+            for method in methods:
+                for seed in seeds:
+                    cases.append(
+                        {
+                            "kind": "swap",
+                            "case_id": swap_case_id(n, fleet, method, seed, horizon),
+                            "n_r": int(n),
+                            "n_c": int(horizon),
+                            "fleet": fleet,
+                            "method": method,
+                            "seed": int(seed),
+                            "kappa": float(kappa),
+                            "duration_s": duration_s,
+                            "budget_s": budget_s,
+                            "check_priority": bool(check_priority),
+                        }
+                    )
+    return sorted(cases, key=lambda c: (-c["n_r"], c["fleet"], c["method"], c["seed"]))
+
+
+def crowded_mask(centre_fraction) -> np.ndarray:
+    """(T,) the crowded steps (:data:`CROWDED_DEFINITION`) from the per-step share of robots near the centre."""
+    return np.asarray(centre_fraction, dtype=float) >= CROWDED_ROBOT_FRACTION
+
+
+def _percentiles(step_s: np.ndarray, dt: float) -> dict:
+    if step_s.size == 0:
+        return dict.fromkeys(("step_median_ms", "step_p95_ms", "step_max_ms", "rtf_median", "rtf_p95", "rtf_max"), None)
+    values = {"median": np.median(step_s), "p95": np.percentile(step_s, 95), "max": np.max(step_s)}
+    out = {f"step_{k}_ms": 1e3 * float(v) for k, v in values.items()}
+    out.update({f"rtf_{k}": float(v) / dt for k, v in values.items()})
+    return out
+
+
+def _swap_record(out: dict) -> tuple[dict, dict]:
+    """One record and its per-step arrays from a :func:`~hompc.bench.runner.run_case` output."""
+    case = out["case"]
+    ready = next((p for p in out["progress"] if p.get("ready")), {})
+    steps = [p for p in out["progress"] if "step_s" in p]
+    dt = float(ready.get("dt", 0.05))
+    arrays = {
+        "step_s": np.array([p["step_s"] for p in steps], dtype=float),
+        "setup_s": np.array([p["setup_s"] for p in steps], dtype=float),
+        "solve_s": np.array([p["solve_s"] for p in steps], dtype=float),
+        "rows_kept": np.array([p["rows_kept"] for p in steps], dtype=np.int64),
+        "rows_all": np.array([p["rows_all"] for p in steps], dtype=np.int64),
+        "centre_fraction": np.array([p["centre_fraction"] for p in steps], dtype=float),
+        "min_distance_m": np.array(
+            [np.nan if p["min_distance_m"] is None else p["min_distance_m"] for p in steps], dtype=float
+        ),
+    }
+    step_s = arrays["step_s"]
+    crowded = crowded_mask(arrays["centre_fraction"])
+    result = out["records"][0] if out["status"] == "ok" and out["records"] else None
+    rec = {
+        "case_id": case["case_id"],
+        "scenario": "circle-swap",
+        "n_r": case["n_r"],
+        "n_c": ready.get("n_c", case.get("n_c")),
+        "n": ready.get("n"),
+        "fleet": case["fleet"],
+        "method": case["method"],
+        "seed": case["seed"],
+        "kappa": case["kappa"] if case["method"] == "weighted" else None,
+        "dt": dt,
+        "duration_s": ready.get("duration_s"),
+        "radius_m": ready.get("radius_m"),
+        "safety_distance_m": ready.get("safety_distance_m"),
+        "status": out["status"],
+        "steps": int(step_s.size),
+        "steps_planned": ready.get("steps_planned"),
+        "complete": result is not None,
+        **_percentiles(step_s, dt),
+    }
+    pending = None
+    if out["status"] == "over budget":
+        # the step running when the case was stopped began when the last line arrived
+        started = [p["arrived_s"] for p in out["progress"]]
+        pending = out["elapsed_s"] - max(started) if started else None
+        if pending is not None and (rec["step_max_ms"] is None or 1e3 * pending > rec["step_max_ms"]):
+            rec["step_max_ms"], rec["rtf_max"] = 1e3 * pending, pending / dt
+        rec["step_max_is_lower_bound"] = True
+    rec["unfinished_step_s"] = pending
+    rec["peak_rss_mb"] = out["peak_rss_mb"] if result is None else max(out["peak_rss_mb"] or 0, result["peak_rss_mb"])
+    kp = result["kpis"] if result else {}
+    distances = arrays["min_distance_m"][np.isfinite(arrays["min_distance_m"])]
+    so_far = [d for d in (ready.get("initial_min_distance_m"), *distances.tolist()) if d is not None]
+    rec.update(
+        min_inter_robot_distance_m=kp.get("min_inter_robot_distance_m", min(so_far) if so_far else None),
+        goals_reached=kp.get("goals_reached"),
+        time_all_goals_s=kp.get("time_all_goals_s"),
+        max_final_goal_error_m=kp.get("max_final_goal_error_m"),
+        max_collision_slack=kp.get("max_collision_slack"),
+        steps_with_collision_slack=kp.get("steps_with_collision_slack"),
+    )
+    crowd = step_s[crowded]
+    times = dt * np.flatnonzero(crowded)
+    rec["crowded"] = {
+        "definition": CROWDED_DEFINITION,
+        "steps": int(crowd.size),
+        "first_s": float(times[0]) if times.size else None,
+        "last_s": float(times[-1]) if times.size else None,
+        **{k: v for k, v in _percentiles(crowd, dt).items() if not k.endswith("max")},
+        "step_max_ms": 1e3 * float(crowd.max()) if crowd.size else None,
+    }
+    kept, every = arrays["rows_kept"], arrays["rows_all"]
+    rec["collision_rows"] = {
+        "all_pairs": int(every.max()) if every.size else None,
+        "kept_median": float(np.median(kept)) if kept.size else None,
+        "kept_max": int(kept.max()) if kept.size else None,
+        "kept_crowded_median": float(np.median(kept[crowded])) if crowd.size else None,
+        "kept_share_max": float(np.max(kept / np.maximum(every, 1))) if kept.size else None,
+    }
+    checked = [p["priority_ok"] for p in steps if p.get("priority_ok") is not None]
+    failure = next((p.get("priority_error") for p in steps if p.get("priority_ok") is False), None)
+    rec["priority"] = {
+        "checked_steps": len(checked),
+        "passed_every_step": (all(checked) if checked else None),
+        "first_failure": failure,
+    }
+    rec["elapsed_s"] = out["elapsed_s"]
+    rec["budget_s"] = case.get("budget_s")
+    rec["worker_pid"] = out["worker_pid"]
+    rec["error"] = out["stderr"][-500:] if out["status"] == "error" else ""
+    if result:
+        rec.update(machine=result["machine"], versions=result["versions"], measured_at=result["measured_at"])
+    else:
+        rec.update(_meta())
+    return rec, arrays
+
+
+def bench_swap(
+    robots: Sequence[int] = SWAP_ROBOTS,
+    fleets: Sequence[str] = ("omni",),
+    methods: Sequence[str] = SWAP_METHODS,
+    seeds: Sequence[int] = (0,),
+    *,
+    horizon: int = 4,
+    duration_s: float | None = None,
+    budget_s: float | None = SWAP_BUDGET_S,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    kappa: float = 10.0,
+    check_priority: bool = True,
+) -> tuple[list[dict], dict[str, dict[str, np.ndarray]]]:
+    """Every case as a whole run in a fresh process.
+
+    Returns:
+        ``(records, steps)``: one record per case (sorted by fleet, method, ``n_r``, seed) and,
+        by ``case_id``, its per-step arrays (``step_s``, ``rows_kept``, ``rows_all``,
+        ``centre_fraction``, ``min_distance_m``, ``setup_s``, ``solve_s``).
+    """
+    cases = swap_cases(
+        robots,
+        fleets,
+        methods,
+        seeds,
+        horizon=horizon,
+        duration_s=duration_s,
+        budget_s=budget_s,
+        kappa=kappa,
+        check_priority=check_priority,
+    )
+    outs = sweep(cases, workers=workers, scheduler=scheduler, budget_s=budget_s)
+    records, steps = [], {}
+    for out in outs:
+        rec, arrays = _swap_record(out)
+        records.append(rec)
+        steps[rec["case_id"]] = arrays
+    return _sorted(records), steps
+
+
+def _sorted(records: Sequence[dict]) -> list[dict]:
+    return sorted(records, key=lambda r: (r["fleet"], r["method"], r["n_c"], r["n_r"], r["seed"]))
+
+
+# -- growth and targets ---------------------------------------------------------------------
+
+
+def growth_fit(
+    records: Sequence[dict],
+    fleet: str = "omni",
+    method: str = "hierarchical",
+    *,
+    phase: str = "crowded",
+    statistic: str = "step_median_ms",
+    include_partial: bool = False,
+) -> dict | None:
+    """Least-squares slope of ``log(step time)`` against ``log N`` for one fleet and method.
+
+    Args:
+        records: swap records.
+        phase: ``"crowded"`` (the crowded steps) or ``"run"`` (every step).
+        statistic: ``step_median_ms`` or ``step_p95_ms``.
+        include_partial: also use cases stopped by their budget (their crowded phase may be cut).
+
+    Returns:
+        ``{"fleet", "method", "phase", "statistic", "robots", "values_ms", "slope", "intercept"}``
+        (``values_ms = exp(intercept) N^slope``), or ``None`` with fewer than two fleet sizes.
+    """
+    if phase not in ("crowded", "run"):
+        raise TaskError(f"growth_fit: phase {phase!r} is not one of crowded, run")
+    pts: dict[int, list[float]] = {}
+    for r in records:
+        if r["fleet"] != fleet or r["method"] != method or (not r.get("complete") and not include_partial):
+            continue
+        value = (r["crowded"] if phase == "crowded" else r).get(statistic)
+        if value is not None and value > 0:
+            pts.setdefault(int(r["n_r"]), []).append(float(value))
+    if len(pts) < 2:
+        return None
+    n = np.array(sorted(pts), dtype=float)
+    y = np.array([np.median(pts[int(k)]) for k in n])
+    slope, intercept = np.polyfit(np.log(n), np.log(y), 1)
+    return {
+        "fleet": fleet,
+        "method": method,
+        "phase": phase,
+        "statistic": statistic,
+        "robots": [int(k) for k in n],
+        "values_ms": y.tolist(),
+        "slope": float(slope),
+        "intercept": float(intercept),
+    }
+
+
+def growth_fits(records: Sequence[dict]) -> list[dict]:
+    """:func:`growth_fit` of the crowded median for every fleet and method present (two sizes or more)."""
+    combos = sorted({(r["fleet"], r["method"]) for r in records})
+    fits = [growth_fit(records, f, m) for f, m in combos]
+    return [f for f in fits if f is not None]
+
+
+def target_rows(records: Sequence[dict]) -> list[dict]:
+    """The issue's targets beside the hierarchical measurements: one row per target, ``met`` and the margin.
+
+    ``missing`` rows are targets whose case is not in the records. A case stopped by its budget
+    cannot meet a target (its numbers cover only the steps it finished).
+    """
+    rows = []
+    for t in TARGET_SWAP:
+        rec = next(
+            (r for r in records if r["n_r"] == t["n_r"] and r["fleet"] == t["fleet"] and r["method"] == "hierarchical"),
+            None,
+        )
+        row = {"target": f"{t['fleet']} N = {t['n_r']}: {t['key']} < {t['below']:g}", "case_id": None}
+        if rec is None:
+            row.update(measured=None, met=None, note="not measured")
+        else:
+            value = rec.get(t["key"])
+            met = value is not None and rec["complete"] and value < t["below"]
+            note = (
+                "met"
+                if met
+                else (
+                    "stopped by the budget" if not rec["complete"] else f"missed: {value / t['below']:.2g}x the target"
+                )
+            )
+            row.update(case_id=rec["case_id"], measured=value, met=met, note=note)
+        rows.append(row)
+    for r in records:
+        if r["method"] != "hierarchical":
+            continue
+        misses = []
+        if (
+            r["min_inter_robot_distance_m"] is not None
+            and r["min_inter_robot_distance_m"] < TARGET_EVERY_RUN["min_distance_m_at_least"]
+        ):
+            misses.append(f"min distance {r['min_inter_robot_distance_m']:.4f} m")
+        if r["goals_reached"] is None or r["goals_reached"] < r["n_r"]:
+            misses.append(f"goals {r['goals_reached']}/{r['n_r']}")
+        if r["peak_rss_mb"] is not None and r["peak_rss_mb"] >= TARGET_EVERY_RUN["peak_rss_mb_below"]:
+            misses.append(f"peak RSS {r['peak_rss_mb']:.0f} MB")
+        if r["priority"]["passed_every_step"] is False:
+            misses.append("check_priority failed")
+        rows.append(
+            {
+                "target": f"{r['fleet']} N = {r['n_r']}: distance >= d_s - 1 mm, all goals, < 2 GB, priorities",
+                "case_id": r["case_id"],
+                "measured": None,
+                "met": not misses,
+                "note": "met" if not misses else "missed: " + ", ".join(misses),
+            }
+        )
+    return rows
+
+
+# -- the files ------------------------------------------------------------------------------
+
+
+def swap_document(records: Sequence[dict], steps_file: str | None = None) -> dict:
+    """What ``--json`` writes: the records, the crowded-phase definition, the growth fits and targets."""
+    records = _sorted(records)
+    return {
+        "scenario": "circle-swap",
+        "crowded_definition": CROWDED_DEFINITION,
+        "steps_file": steps_file,
+        "growth": growth_fits(records),
+        "targets": target_rows(records),
+        "records": records,
+    }
+
+
+def load_swap(path: str | Path) -> tuple[dict, dict[str, dict[str, np.ndarray]]]:
+    """Read ``--json`` and its side ``.npz`` of per-step arrays (``{}`` if absent)."""
+    import json
+
+    path = Path(path)
+    doc = json.loads(path.read_text())
+    steps: dict[str, dict[str, np.ndarray]] = {}
+    side = path.with_name(doc["steps_file"]) if doc.get("steps_file") else None
+    if side is not None and side.exists():
+        with np.load(side) as z:
+            for key in z.files:
+                case_id, name = key.split("__", 1)
+                steps.setdefault(case_id, {})[name] = z[key]
+    return doc, steps
+
+
+def merge_swap(old: tuple[dict, dict], records: Sequence[dict], steps: dict) -> tuple[list[dict], dict]:
+    """The old records and arrays with those of the same ``case_id`` replaced by the new ones."""
+    doc, old_steps = old
+    by_id = {r["case_id"]: r for r in doc.get("records", [])}
+    by_id.update({r["case_id"]: r for r in records})
+    merged_steps = {k: v for k, v in old_steps.items() if k in by_id}
+    merged_steps.update(steps)
+    return _sorted(by_id.values()), merged_steps
+
+
+def write_swap(path: str | Path, records: Sequence[dict], steps: dict, *, merge: bool = False) -> list[Path]:
+    """Write the JSON document and the side ``<stem>_steps.npz``; with ``merge``, into the existing ones."""
+    import json
+
+    from hompc.scenarios.base import jsonable
+
+    path = Path(path)
+    if merge and path.exists():
+        records, steps = merge_swap(load_swap(path), records, steps)
+    side = path.with_name(path.stem + "_steps.npz")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(jsonable(swap_document(records, side.name)), indent=1) + "\n")
+    packed = {}
+    for case_id, arrays in steps.items():
+        for name, values in arrays.items():
+            values = np.asarray(values)
+            packed[f"{case_id}__{name}"] = (
+                values.astype(np.float32) if values.dtype.kind == "f" else values.astype(np.int32)
+            )
+    np.savez_compressed(side, **packed)
+    return [path, side]

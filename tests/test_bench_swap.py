@@ -1,0 +1,207 @@
+"""``bench rtf --scenario circle-swap``: whole swap runs per case, the promised fields, budgets, the command line."""
+
+import json
+
+import numpy as np
+import pytest
+
+from hompc.__main__ import main
+from hompc.bench.swap import (
+    CROWDED_DEFINITION,
+    StepRecorder,
+    bench_swap,
+    crowded_mask,
+    growth_fit,
+    load_swap,
+    swap_case_id,
+    swap_cases,
+    target_rows,
+    write_swap,
+)
+from hompc.errors import TaskError
+from hompc.scenarios import circle_swap as cs
+from hompc.sim import simulate
+
+RECORD_FIELDS = {
+    "case_id",
+    "n_r",
+    "n_c",
+    "fleet",
+    "method",
+    "seed",
+    "dt",
+    "duration_s",
+    "steps",
+    "step_median_ms",
+    "step_p95_ms",
+    "step_max_ms",
+    "rtf_median",
+    "rtf_p95",
+    "rtf_max",
+    "peak_rss_mb",
+    "min_inter_robot_distance_m",
+    "goals_reached",
+    "time_all_goals_s",
+    "max_final_goal_error_m",
+    "crowded",
+    "collision_rows",
+    "priority",
+    "machine",
+    "versions",
+    "status",
+    "budget_s",
+}
+
+
+@pytest.fixture(scope="module")
+def small_bench():
+    """Four omni robots, both methods, 2 s each, in fresh processes."""
+    return bench_swap(robots=[4], fleets=["omni"], methods=["hierarchical", "weighted"], duration_s=2.0, workers=2)
+
+
+def test_swap_records_carry_the_promised_fields(small_bench):
+    """Each case gives one record with the step percentiles, KPIs, crowded block, rows, priority check and machine."""
+    records, steps = small_bench
+    assert [r["method"] for r in records] == ["hierarchical", "weighted"]
+    for r in records:
+        assert RECORD_FIELDS <= set(r), RECORD_FIELDS - set(r)
+        assert r["status"] == "ok" and r["complete"]
+        assert (r["n_r"], r["n_c"], r["fleet"], r["dt"]) == (4, 4, "omni", 0.05)
+        assert r["steps"] == r["steps_planned"] == 40
+        assert r["machine"]["threads"]["OPENBLAS_NUM_THREADS"] == "1"
+        assert r["rtf_median"] == pytest.approx(r["step_median_ms"] / 1e3 / r["dt"])
+        assert r["step_median_ms"] <= r["step_p95_ms"] <= r["step_max_ms"]
+        # 6 pairs x the collision steps 1..3 (terminal rest makes step 4 repeat step 3)
+        assert r["collision_rows"]["all_pairs"] == 18
+        assert r["collision_rows"]["kept_max"] <= 18
+        assert r["crowded"]["definition"] == CROWDED_DEFINITION
+    h, w = records
+    assert h["priority"] == {"checked_steps": 40, "passed_every_step": True, "first_failure": None}
+    assert w["priority"]["checked_steps"] == 0 and w["priority"]["passed_every_step"] is None
+    assert h["min_inter_robot_distance_m"] >= 0.5 - 1e-3
+
+
+def test_swap_percentiles_come_from_the_per_step_arrays(small_bench):
+    """The record's percentiles, crowded block and row counts are those of the stored per-step arrays."""
+    records, steps = small_bench
+    for r in records:
+        a = steps[r["case_id"]]
+        assert a["step_s"].shape == a["rows_kept"].shape == a["centre_fraction"].shape == (r["steps"],)
+        assert r["step_p95_ms"] == pytest.approx(1e3 * np.percentile(a["step_s"], 95))
+        crowd = crowded_mask(a["centre_fraction"])
+        assert not crowd[0], "the robots start on the circle, not near the centre"
+        assert 0 < r["crowded"]["steps"] == crowd.sum() < r["steps"]
+        assert r["crowded"]["step_median_ms"] == pytest.approx(1e3 * np.median(a["step_s"][crowd]))
+        # the plant's smallest pair distance after each step; four robots start 4 m apart, so the
+        # run's minimum (the KPI, start included) is one of them
+        assert r["min_inter_robot_distance_m"] == pytest.approx(a["min_distance_m"].min(), abs=1e-12)
+
+
+def test_the_reach_bound_keeps_fewer_rows_than_all_pairs_while_robots_are_apart():
+    """At 14 robots on the circle (273 pair rows, above the bound's threshold) most rows are ruled out."""
+    p = cs.Parameters(n_robots=14, duration_s=0.3)
+    mpc, tasks = cs.build("hierarchical", 10.0, p)
+    rec = StepRecorder(tasks["collision"], p.radius)
+    simulate(mpc, cs.initial_states(p, list(mpc.fleet)), p.duration, events=[rec], progress=False)
+    assert len(rec.rows) == 6
+    for row in rec.rows:
+        assert row["rows_all"] == 91 * 3
+        assert row["rows_kept"] < row["rows_all"] / 2
+        assert row["priority_ok"] is True
+        assert row["centre_fraction"] == 0.0
+
+
+def test_swap_case_over_budget_is_reported_with_what_it_managed():
+    """A 40-robot run stopped after a few seconds comes back 'over budget' with the steps it finished."""
+    (rec,), steps = bench_swap(robots=[40], methods=["hierarchical"], budget_s=6.0, workers=1)
+    assert rec["status"] == "over budget" and not rec["complete"]
+    assert rec["steps"] < rec["steps_planned"]
+    assert rec["elapsed_s"] < 20.0
+    assert rec["step_max_is_lower_bound"] is True
+    assert rec["goals_reached"] is None  # unknown: the run did not end
+    a = steps[rec["case_id"]]
+    assert a["step_s"].size == rec["steps"]
+    if rec["steps"]:
+        assert rec["step_median_ms"] == pytest.approx(1e3 * np.median(a["step_s"]))
+    (row,) = [t for t in target_rows([rec]) if t["case_id"] == rec["case_id"] and "rtf_p95" in t["target"]]
+    assert row["met"] is False and row["note"] == "stopped by the budget"
+
+
+def test_growth_fit_recovers_a_known_power_law():
+    """Crowded medians of c N^1.5 give the slope 1.5; one fleet size gives no fit."""
+    recs = [
+        {
+            "n_r": n,
+            "fleet": "omni",
+            "method": "hierarchical",
+            "complete": True,
+            "step_median_ms": 1.0,
+            "crowded": {"step_median_ms": 0.2 * n**1.5},
+        }
+        for n in (10, 20, 40, 100)
+    ]
+    fit = growth_fit(recs)
+    assert fit["slope"] == pytest.approx(1.5) and fit["robots"] == [10, 20, 40, 100]
+    assert np.exp(fit["intercept"]) == pytest.approx(0.2)
+    assert growth_fit(recs[:1]) is None
+    partial = [dict(recs[-1], complete=False, n_r=200, crowded={"step_median_ms": 1e6})]
+    assert growth_fit(recs + partial)["robots"] == [10, 20, 40, 100], "a cut run is left out by default"
+
+
+def test_bad_swap_options_name_the_value_and_the_choices():
+    """An unknown fleet or method, or N < 1, is a TaskError that lists the choices."""
+    with pytest.raises(TaskError, match="fleet 'tank' is not one of omni, mixed"):
+        swap_cases(robots=[4], fleets=["tank"])
+    with pytest.raises(TaskError, match="method 'greedy' is not one of hierarchical, weighted"):
+        swap_cases(robots=[4], methods=["greedy"])
+    with pytest.raises(TaskError, match="robots must be integers >= 1, got 0"):
+        swap_cases(robots=[0])
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--scenario", "circle-swap", "--fleet", "tank"], "invalid choice: 'tank' (choose from 'omni', 'mixed')"),
+        (["--scenario", "swap"], "invalid choice: 'swap' (choose from 'coverage', 'circle-swap')"),
+        (["--scenario", "circle-swap", "--methods", "greedy"], "invalid choice: 'greedy'"),
+    ],
+)
+def test_rtf_command_rejects_unknown_choices(argv, message, capsys):
+    """argparse stops on an unknown scenario, fleet or method and lists the choices."""
+    with pytest.raises(SystemExit):
+        main(["bench", "rtf", *argv])
+    assert message in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--scenario", "circle-swap", "--robots", "0"], "--robots must be integers >= 1, got 0"),
+        (["--scenario", "circle-swap", "--steps", "3"], "--steps applies to --scenario coverage only"),
+        (["--fleet", "omni"], "--fleet applies to --scenario circle-swap only"),
+        (["--scenario", "circle-swap", "--merge"], "--merge needs --json"),
+    ],
+)
+def test_rtf_command_rejects_options_of_the_other_scenario(argv, message):
+    """Options that do not apply, or N < 1, stop the command with a message saying why."""
+    with pytest.raises(SystemExit, match=message):
+        main(["bench", "rtf", *argv])
+
+
+def test_swap_command_writes_the_document_and_merges_by_case(tmp_path, capsys):
+    """`bench rtf --scenario circle-swap --json OUT` writes records and per-step arrays; --merge keeps other cases."""
+    out = tmp_path / "swap.json"
+    base = ["bench", "rtf", "--scenario", "circle-swap", "--robots", "2", "--duration", "0.5", "--json", str(out)]
+    assert main([*base, "--methods", "hierarchical"]) == 0
+    text = capsys.readouterr().out
+    assert "crowd" in text and "wrote" in text
+    assert main([*base, "--methods", "weighted", "--merge"]) == 0
+    doc, steps = load_swap(out)
+    ids = [r["case_id"] for r in doc["records"]]
+    assert ids == [swap_case_id(2, "omni", "hierarchical"), swap_case_id(2, "omni", "weighted")]
+    assert set(steps) == set(ids) and steps[ids[0]]["step_s"].size == 10
+    assert doc["crowded_definition"] == CROWDED_DEFINITION
+    assert json.loads(out.read_text())["steps_file"] == "swap_steps.npz"
+    # merging the same case again replaces it instead of adding a second record
+    write_swap(out, doc["records"][:1], {ids[0]: steps[ids[0]]}, merge=True)
+    assert [r["case_id"] for r in load_swap(out)[0]["records"]] == ids
