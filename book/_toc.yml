@@ -8,6 +8,7 @@ chapters:
   - file: notebooks/05_coverage_charging
   - file: notebooks/06_formation_centroid
   - file: notebooks/07_computation_time
+  - file: notebooks/08_coupled_fleets
   - file: reproduction-notes
   - file: references
   - file: your-own-fleet

@@ -22,6 +22,13 @@ with ``--json OUT``, writing a list of plain records:
   Peak RSS is the high-water mark of the fresh process that ran the cell. A
   cell that exceeds ``--budget`` seconds is stopped and reported as
   ``over budget`` with what it managed (never dropped).
+* ``rtf --scenario circle-swap`` (beyond the paper, :mod:`~hompc.bench.swap`): whole runs of
+  the antipodal circle swap, a fleet coupled by collision avoidance between every pair, one
+  case per ``(n_r, fleet, method, seed)``: step percentiles over the run and over its crowded
+  phase, the collision rows kept by the reach bound, ``check_priority()`` on every step, the
+  KPIs, and the log-log growth of the crowded-phase cost in ``N``. ``--json`` writes a document
+  (records, growth fits, the issue's targets) and a side ``.npz`` of per-step arrays;
+  ``--merge`` replaces cases in an existing one.
 * ``authors``: hompc beside the authors' public implementation, run by their own
   interpreter in a subprocess (:mod:`~hompc.bench.authors`): the same initial states,
   whole closed-loop runs of both in one session, the trajectories compared.
@@ -46,8 +53,8 @@ Modules:
 * :mod:`~hompc.bench.runner`: one case in a fresh process (:func:`run_case`), many of them
   on joblib or Dask (:func:`sweep`);
 * :mod:`~hompc.bench.problems`: the controllers and problem sets being measured;
-* :mod:`~hompc.bench.table2`, :mod:`~hompc.bench.rtf`, :mod:`~hompc.bench.solvers`: three
-  benchmarks (cases, the child that measures one, the records);
+* :mod:`~hompc.bench.table2`, :mod:`~hompc.bench.rtf`, :mod:`~hompc.bench.swap`,
+  :mod:`~hompc.bench.solvers`: the benchmarks (cases, the child that measures one, the records);
 * :mod:`~hompc.bench.authors` and its driver :mod:`~hompc.bench.authors_driver` (run by the
   authors' interpreter): the side-by-side benchmark;
 * :mod:`~hompc.bench.tables`: their printed tables;
@@ -75,6 +82,17 @@ from hompc.bench.problems import (
 from hompc.bench.rtf import AUTHORS_RTF, RTF_HORIZONS, RTF_ROBOTS, TARGET_RTF, bench_rtf
 from hompc.bench.runner import run_case, sweep
 from hompc.bench.solvers import DAQP_HIERARCHICAL, SOLVER_BACKENDS, bench_solvers
+from hompc.bench.swap import (
+    CROWDED_DEFINITION,
+    SWAP_FLEETS,
+    SWAP_METHODS,
+    SWAP_ROBOTS,
+    TARGET_SWAP,
+    bench_swap,
+    growth_fit,
+    load_swap,
+    write_swap,
+)
 from hompc.bench.table2 import (
     PAPER_TABLE2,
     TABLE2_CASES,
@@ -83,7 +101,7 @@ from hompc.bench.table2 import (
     TARGET_VB2_STEP_MS,
     bench_table2,
 )
-from hompc.bench.tables import format_authors, format_rtf, format_solvers, format_table2
+from hompc.bench.tables import format_authors, format_rtf, format_solvers, format_swap, format_table2
 
 __all__ = [
     # settings, reference values and targets
@@ -100,6 +118,11 @@ __all__ = [
     "TARGET_VB2_STEP_MS",
     "AUTHORS_RTF",
     "TARGET_RTF",
+    "SWAP_ROBOTS",
+    "SWAP_FLEETS",
+    "SWAP_METHODS",
+    "TARGET_SWAP",
+    "CROWDED_DEFINITION",
     "SOLVER_BACKENDS",
     "AUTHORS_CASES",
     "DAQP_HIERARCHICAL",
@@ -113,18 +136,24 @@ __all__ = [
     # the three benchmarks and their tables
     "bench_table2",
     "bench_rtf",
+    "bench_swap",
     "bench_solvers",
     "bench_authors",
     "ReplayCascadeEnds",
     "format_authors",
     "format_table2",
     "format_rtf",
+    "format_swap",
     "format_solvers",
     # controllers and problem sets
     "coverage_mpc",
     "scenario_controller",
     "capture_hierarchies",
     "problem_set",
+    # the swap records (chapter 8)
+    "growth_fit",
+    "load_swap",
+    "write_swap",
     # profile and ablations (chapter 7)
     "profile_step",
     "split_ablation",

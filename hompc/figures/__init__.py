@@ -10,6 +10,9 @@ module                     draws                                                
 ``coverage_charging``      Figs. 3 and 4, coverage cost, KPI tables (V-B1)      ``coverage-charging``
 ``formation_centroid``     Figs. 5 and 6, error curves, KPI table (V-B2)        ``formation-centroid``
 ``computation_time``       Table II, Fig. 7, solvers, profile (Section VI)      (notebook only)
+``coupled``                chapter 8, beyond the paper: the circle swap's       ``coupled``
+                           scaling, collision rows, hierarchical vs weighted,
+                           its animation
 ``animation``              animations of runs for the book                      (notebook only)
 ``common``                 axes, colours, deterministic PNG/SVG, CSV/Markdown   -
 =========================  ===================================================  ======================
@@ -17,7 +20,8 @@ module                     draws                                                
 The module of a group holds its plotting functions and ``make(out)``, which
 writes the group's files. Table II and Fig. 7 are measurements
 (``python -m hompc bench``): chapter 7 draws them from the committed records
-``bench/*.json``, and ``make_all`` leaves them out. Figure modules read
+``bench/*.json``, and ``make_all`` leaves them out. The ``coupled`` group draws the
+committed swap records (``bench/rtf_swap.json``) and runs a small swap live; it measures nothing. Figure modules read
 :mod:`hompc.scenarios` and :mod:`hompc.sim`; apart from the command line
 (``python -m hompc figures``), no module outside this package imports it.
 """
@@ -31,7 +35,7 @@ __all__ = ["make_all"]
 
 def _makers() -> dict:
     """Group name -> ``make(out)``, in the order ``make_all`` runs them."""
-    from hompc.figures import conflicting_goals, coverage_charging, formation_centroid, hqp, multiple_tasks
+    from hompc.figures import conflicting_goals, coupled, coverage_charging, formation_centroid, hqp, multiple_tasks
 
     return {
         "hqp": hqp.make,
@@ -39,6 +43,7 @@ def _makers() -> dict:
         "multiple-tasks": multiple_tasks.make,
         "coverage-charging": coverage_charging.make,
         "formation-centroid": formation_centroid.make,
+        "coupled": coupled.make,
     }
 
 
