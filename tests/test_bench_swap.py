@@ -205,3 +205,32 @@ def test_swap_command_writes_the_document_and_merges_by_case(tmp_path, capsys):
     # merging the same case again replaces it instead of adding a second record
     write_swap(out, doc["records"][:1], {ids[0]: steps[ids[0]]}, merge=True)
     assert [r["case_id"] for r in load_swap(out)[0]["records"]] == ids
+
+
+def test_skip_done_runs_only_the_cases_missing_from_the_record(tmp_path, capsys):
+    """`--merge --skip-done` leaves recorded complete cases alone and adds the missing ones."""
+    out = tmp_path / "swap.json"
+    base = ["bench", "rtf", "--scenario", "circle-swap", "--robots", "2", "--duration", "0.5", "--json", str(out)]
+    assert main([*base, "--methods", "hierarchical"]) == 0
+    first = load_swap(out)[0]["records"][0]
+    capsys.readouterr()
+    assert main([*base, "--merge", "--skip-done"]) == 0
+    text = capsys.readouterr().out
+    assert f"skipped {first['case_id']}: already recorded" in text
+    records = load_swap(out)[0]["records"]
+    assert [r["method"] for r in records] == ["hierarchical", "weighted"]
+    assert records[0]["measured_at"] == first["measured_at"] and records[0]["worker_pid"] == first["worker_pid"]
+    with pytest.raises(SystemExit, match="--skip-done needs --merge"):
+        main([*base, "--skip-done"])
+
+
+def test_each_finished_case_is_handed_over_as_it_ends():
+    """`on_record` sees every case when it ends, so a sweep stopped later keeps the finished cases."""
+    seen = []
+
+    def note(rec, arrays):
+        seen.append((rec["case_id"], arrays["step_s"].size))
+
+    records, _ = bench_swap(robots=[2, 3], methods=["hierarchical"], duration_s=0.3, workers=2, on_record=note)
+    assert sorted(seen) == sorted((r["case_id"], r["steps"]) for r in records)
+    assert len(seen) == 2

@@ -27,8 +27,9 @@ with ``--json OUT``, writing a list of plain records:
   case per ``(n_r, fleet, method, seed)``: step percentiles over the run and over its crowded
   phase, the collision rows kept by the reach bound, ``check_priority()`` on every step, the
   KPIs, and the log-log growth of the crowded-phase cost in ``N``. ``--json`` writes a document
-  (records, growth fits, the issue's targets) and a side ``.npz`` of per-step arrays;
-  ``--merge`` replaces cases in an existing one.
+  (records, growth fits, the issue's targets) and a side ``.npz`` of per-step arrays, each case
+  as soon as it ends; ``--merge`` replaces cases in an existing one, ``--skip-done`` leaves out
+  the cases it already has as complete runs.
 * ``authors``: hompc beside the authors' public implementation, run by their own
   interpreter in a subprocess (:mod:`~hompc.bench.authors`): the same initial states,
   whole closed-loop runs of both in one session, the trajectories compared.

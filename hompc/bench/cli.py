@@ -90,6 +90,11 @@ def _add_commands(p: argparse.ArgumentParser) -> None:
     q.add_argument(
         "--merge", action="store_true", help="circle-swap: merge into the --json file, replacing the same cases"
     )
+    q.add_argument(
+        "--skip-done",
+        action="store_true",
+        help="circle-swap, with --merge: leave out the cases the --json file already has as complete runs",
+    )
     common(q)
     q = bsub.add_parser("solvers", help="every QP backend on the same problems: speed and per-level accuracy")
     q.add_argument("--cases", type=int, default=100, help="random hierarchies")
@@ -134,8 +139,8 @@ def run_command(args) -> int:
         return _run_swap(args, t0)
     elif args.bench == "rtf":
         _only_for(args, "coverage", fleet="--fleet", methods="--methods", seeds="--seeds", duration="--duration")
-        if args.merge:
-            raise SystemExit("bench rtf: --merge applies to --scenario circle-swap only")
+        if args.merge or args.skip_done:
+            raise SystemExit("bench rtf: --merge and --skip-done apply to --scenario circle-swap only")
         defaults = _RTF_DEFAULTS["coverage"]
         records = bench_rtf(
             robots=_robots(args.robots or defaults["robots"]),
@@ -176,11 +181,27 @@ def _robots(robots) -> list[int]:
 
 def _run_swap(args, t0: float) -> int:
     """``bench rtf --scenario circle-swap``: whole runs, the JSON document and its side ``.npz``."""
-    from hompc.bench.swap import bench_swap, growth_fits, target_rows, write_swap
+    from hompc.bench.swap import bench_swap, growth_fits, load_swap, merge_swap, target_rows, write_swap
 
     _only_for(args, "circle-swap", steps="--steps", warmup="--warmup")
     if args.merge and not args.json:
         raise SystemExit("bench rtf: --merge needs --json OUT (the file to merge into)")
+    if args.skip_done and not args.merge:
+        raise SystemExit("bench rtf: --skip-done needs --merge (and --json OUT)")
+    old = load_swap(args.json) if args.merge and Path(args.json).exists() else ({"records": []}, {})
+    skip = [r["case_id"] for r in old[0]["records"] if r.get("complete")] if args.skip_done else []
+    for case_id in skip:
+        print(f"skipped {case_id}: already recorded")
+    new_records: list[dict] = []
+    new_steps: dict = {}
+
+    def save(record: dict, arrays: dict) -> None:
+        # every finished case is written at once: a stopped sweep keeps what it measured
+        new_records.append(record)
+        new_steps[record["case_id"]] = arrays
+        if args.json:
+            write_swap(args.json, *merge_swap(old, new_records, new_steps))
+
     defaults = _RTF_DEFAULTS["circle-swap"]
     (horizon, *more) = args.horizons or defaults["horizons"]
     if more:
@@ -195,11 +216,14 @@ def _run_swap(args, t0: float) -> int:
         budget_s=defaults["budget"] if args.budget is None else args.budget,
         workers=args.workers,
         scheduler=args.scheduler,
+        skip=skip,
+        on_record=save,
     )
-    print(format_swap(records, growth_fits(records), target_rows(records)))
+    merged, merged_steps = merge_swap(old, records, steps)
+    print(format_swap(records, growth_fits(merged), target_rows(merged)))
     print(f"bench rtf --scenario circle-swap: {time.perf_counter() - t0:.1f} s")
     if args.json:
-        for path in write_swap(args.json, records, steps, merge=args.merge):
+        for path in write_swap(args.json, merged, merged_steps):
             print(f"wrote {path}")
     return 0
 

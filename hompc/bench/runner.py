@@ -13,7 +13,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from hompc.bench.machine import THREAD_ENV, _peak_rss_mb_of
 
@@ -106,7 +106,12 @@ def run_case(case: dict, budget_s: float | None = None) -> dict:
 
 
 def sweep(
-    cases: Sequence[dict], *, workers: int | None = None, scheduler: str | None = None, budget_s=None
+    cases: Sequence[dict],
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    budget_s=None,
+    on_result: Callable[[dict], None] | None = None,
 ) -> list[dict]:
     """Run ``cases`` with :func:`run_case`, in parallel: joblib processes, or a Dask cluster.
 
@@ -117,6 +122,8 @@ def sweep(
         scheduler: address of a ``dask.distributed`` scheduler (``tcp://host:8786``);
             the same joblib code then runs on the cluster's workers.
         budget_s: per-case time budget, or ``None``.
+        on_result: called with each output as soon as its case ends (in the order they end),
+            e.g. to save finished cases while others still run.
 
     Returns:
         The outputs of :func:`run_case`, in the order of ``cases``.
@@ -125,6 +132,8 @@ def sweep(
 
     for key, value in THREAD_ENV.items():  # worker processes inherit these
         os.environ[key] = value
+    if on_result is not None:
+        return _sweep_as_they_end(cases, workers, scheduler, budget_s, on_result)
     jobs = [joblib.delayed(run_case)(case, budget_s) for case in cases]
     if scheduler:
         from dask.distributed import Client
@@ -134,6 +143,32 @@ def sweep(
     n_jobs = workers or os.cpu_count() or 1
     # threads are enough: each case is its own process, the worker only waits for it
     return list(joblib.Parallel(n_jobs=n_jobs, prefer="threads")(jobs))
+
+
+def _indexed_case(index: int, case: dict, budget_s) -> tuple[int, dict]:
+    return index, run_case(case, budget_s)
+
+
+def _sweep_as_they_end(cases, workers, scheduler, budget_s, on_result) -> list[dict]:
+    """:func:`sweep` that hands each output to ``on_result`` when its case ends."""
+    import joblib
+
+    jobs = [joblib.delayed(_indexed_case)(i, case, budget_s) for i, case in enumerate(cases)]
+    outs: list = [None] * len(cases)
+
+    def collect(results) -> list[dict]:
+        for i, out in results:
+            outs[i] = out
+            on_result(out)
+        return outs
+
+    if scheduler:
+        from dask.distributed import Client
+
+        with Client(scheduler), joblib.parallel_config(backend="dask"):
+            return collect(joblib.Parallel(n_jobs=workers or -1, return_as="generator_unordered")(jobs))
+    n_jobs = workers or os.cpu_count() or 1
+    return collect(joblib.Parallel(n_jobs=n_jobs, prefer="threads", return_as="generator_unordered")(jobs))
 
 
 #: When this module was imported (a child's imports come before it; they count against the budget too).

@@ -33,7 +33,7 @@ against ``log N`` over the finished cases of one fleet and method. The paper exp
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -396,8 +396,14 @@ def bench_swap(
     scheduler: str | None = None,
     kappa: float = 10.0,
     check_priority: bool = True,
+    skip: Collection[str] = (),
+    on_record: Callable[[dict, dict], None] | None = None,
 ) -> tuple[list[dict], dict[str, dict[str, np.ndarray]]]:
     """Every case as a whole run in a fresh process.
+
+    Args:
+        skip: ``case_id`` values not to run (e.g. those already recorded).
+        on_record: called with ``(record, arrays)`` of each case as soon as it ends.
 
     Returns:
         ``(records, steps)``: one record per case (sorted by fleet, method, ``n_r``, seed) and,
@@ -415,12 +421,18 @@ def bench_swap(
         kappa=kappa,
         check_priority=check_priority,
     )
-    outs = sweep(cases, workers=workers, scheduler=scheduler, budget_s=budget_s)
+    cases = [c for c in cases if c["case_id"] not in set(skip)]
     records, steps = [], {}
-    for out in outs:
+
+    def done(out: dict) -> None:
         rec, arrays = _swap_record(out)
         records.append(rec)
         steps[rec["case_id"]] = arrays
+        if on_record is not None:
+            on_record(rec, arrays)
+
+    if cases:
+        sweep(cases, workers=workers, scheduler=scheduler, budget_s=budget_s, on_result=done)
     return _sorted(records), steps
 
 
