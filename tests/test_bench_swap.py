@@ -11,6 +11,7 @@ from hompc.bench.swap import (
     StepRecorder,
     bench_swap,
     crowded_mask,
+    distance_fields,
     growth_fit,
     load_swap,
     swap_case_id,
@@ -124,7 +125,7 @@ def test_swap_case_over_budget_is_reported_with_what_it_managed():
     if rec["steps"]:
         assert rec["step_median_ms"] == pytest.approx(1e3 * np.median(a["step_s"]))
     (row,) = [t for t in target_rows([rec]) if t["case_id"] == rec["case_id"] and "rtf_p95" in t["target"]]
-    assert row["met"] is False and row["note"] == "stopped by the budget"
+    assert row["met"] is False and row["note"].startswith(f"stopped by the budget after {rec['steps']}/")
 
 
 def test_growth_fit_recovers_a_known_power_law():
@@ -234,3 +235,26 @@ def test_each_finished_case_is_handed_over_as_it_ends():
     records, _ = bench_swap(robots=[2, 3], methods=["hierarchical"], duration_s=0.3, workers=2, on_record=note)
     assert sorted(seen) == sorted((r["case_id"], r["steps"]) for r in records)
     assert len(seen) == 2
+
+
+def test_starts_closer_than_d_s_are_judged_from_when_the_fleet_is_separated():
+    """A run whose starts overlap is separated at the first sample >= d_s - 1 mm, and judged from there."""
+    d = np.array([0.2, 0.45, 0.4995, 0.52, 0.6])
+    out = distance_fields(d, 0.1, 0.05, 0.5)
+    assert out == {
+        "initial_min_inter_robot_distance_m": 0.1,
+        "separated_at_s": pytest.approx(0.15),
+        "min_distance_once_separated_m": pytest.approx(0.4995),
+    }
+    assert distance_fields(d[:2], 0.1, 0.05, 0.5)["separated_at_s"] is None, "never separated"
+    apart = distance_fields(np.array([0.7, 0.51]), 1.2, 0.05, 0.5)
+    assert apart["separated_at_s"] == 0.0 and apart["min_distance_once_separated_m"] == pytest.approx(0.51)
+    rec = {
+        "case_id": "omni-n100-c4-hierarchical-s0", "n_r": 100, "fleet": "omni", "method": "hierarchical",
+        "complete": True, "status": "ok", "steps": 5, "steps_planned": 5, "goals_reached": 100, "peak_rss_mb": 100.0,
+        "min_inter_robot_distance_m": 0.1, "priority": {"passed_every_step": True}, **out,
+    }  # fmt: skip
+    (row,) = [t for t in target_rows([rec]) if t["case_id"] == rec["case_id"] and "distance" in t["target"]]
+    assert row["met"] and "starts are 0.100 m apart" in row["note"] and "separated at 0.15 s" in row["note"]
+    (row,) = [t for t in target_rows([dict(rec, min_distance_once_separated_m=0.45)]) if "distance" in t["target"]]
+    assert not row["met"] and "min distance 0.4500 m after separating" in row["note"]

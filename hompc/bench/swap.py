@@ -56,6 +56,7 @@ __all__ = [
     "swap_cases",
     "bench_swap",
     "crowded_mask",
+    "distance_fields",
     "growth_fit",
     "growth_fits",
     "target_rows",
@@ -92,6 +93,8 @@ TARGET_SWAP = (
 )
 #: Targets for every run: no pair closer than ``d_s - 1 mm``, every goal reached, memory.
 TARGET_EVERY_RUN = {"min_distance_m_at_least": 0.5 - 1e-3, "peak_rss_mb_below": 2048.0}
+#: A pair at least ``d_s`` minus this apart counts as separated [m].
+SEPARATION_TOLERANCE_M = 1e-3
 
 
 # -- the child ------------------------------------------------------------------------------
@@ -347,6 +350,8 @@ def _swap_record(out: dict) -> tuple[dict, dict]:
         max_collision_slack=kp.get("max_collision_slack"),
         steps_with_collision_slack=kp.get("steps_with_collision_slack"),
     )
+    rec.update(distance_fields(arrays["min_distance_m"], ready.get("initial_min_distance_m"), dt,
+                               ready.get("safety_distance_m", 0.5)))  # fmt: skip
     crowd = step_s[crowded]
     times = dt * np.flatnonzero(crowded)
     rec["crowded"] = {
@@ -381,6 +386,36 @@ def _swap_record(out: dict) -> tuple[dict, dict]:
     else:
         rec.update(_meta())
     return rec, arrays
+
+
+def distance_fields(min_distance_m, initial_m: float | None, dt: float, safety_distance_m: float) -> dict:
+    """The start's smallest pair distance and the smallest one once the fleet is separated.
+
+    The issue's jitter (up to 2 degrees at radius ``R = N / 4``, while neighbours are ``pi / 2`` m
+    apart) starts some neighbours closer than ``d_s`` at large ``N`` (seed 0: 0.42 m at N = 80,
+    0.09 m at N = 100); the collision level then separates them first. "Separated"
+    is the first plant sample after a step (``min_distance_m[k]``, at ``(k + 1) dt``) with every
+    pair at least ``d_s - 1 mm`` apart; ``min_distance_once_separated_m`` is the smallest pair
+    distance from then on (``None`` if that never happens).
+    """
+    d = np.asarray(min_distance_m, dtype=float)
+    out = {
+        "initial_min_inter_robot_distance_m": initial_m,
+        "separated_at_s": None,
+        "min_distance_once_separated_m": None,
+    }
+    if initial_m is None:  # one robot, or no start reported
+        return out
+    floor = safety_distance_m - SEPARATION_TOLERANCE_M
+    if initial_m >= floor:
+        out["separated_at_s"] = 0.0
+        out["min_distance_once_separated_m"] = float(min([initial_m, *d[np.isfinite(d)].tolist()]))
+        return out
+    ok = np.flatnonzero(d >= floor)
+    if ok.size:
+        out["separated_at_s"] = float((ok[0] + 1) * dt)
+        out["min_distance_once_separated_m"] = float(np.nanmin(d[ok[0] :]))
+    return out
 
 
 def bench_swap(
@@ -515,25 +550,37 @@ def target_rows(records: Sequence[dict]) -> list[dict]:
         else:
             value = rec.get(t["key"])
             met = value is not None and rec["complete"] and value < t["below"]
-            note = (
-                "met"
-                if met
-                else (
-                    "stopped by the budget" if not rec["complete"] else f"missed: {value / t['below']:.2g}x the target"
-                )
-            )
+            ratio = "" if value is None else f"{value / t['below']:.3g}x the target"
+            if met:
+                note = "met"
+            elif not rec["complete"]:
+                note = f"stopped by the budget after {rec['steps']}/{rec['steps_planned']} steps"
+                note += f"; over those steps {ratio}" if ratio else ""
+            else:
+                note = f"missed: {ratio}" if ratio else "missed: no value"
             row.update(case_id=rec["case_id"], measured=value, met=met, note=note)
         rows.append(row)
     for r in records:
         if r["method"] != "hierarchical":
             continue
-        misses = []
-        if (
-            r["min_inter_robot_distance_m"] is not None
-            and r["min_inter_robot_distance_m"] < TARGET_EVERY_RUN["min_distance_m_at_least"]
-        ):
+        misses, notes = [], []
+        floor = TARGET_EVERY_RUN["min_distance_m_at_least"]
+        start = r.get("initial_min_inter_robot_distance_m")
+        if start is not None and start < floor:
+            # the starts themselves are closer than d_s: judge the run from when the fleet is apart
+            notes.append(f"the starts are {start:.3f} m apart (jitter), closer than d_s")
+            sep = r.get("min_distance_once_separated_m")
+            if sep is None:
+                misses.append("never separated")
+            elif sep < floor:
+                misses.append(f"min distance {sep:.4f} m after separating at {r['separated_at_s']:.2f} s")
+            else:
+                notes.append(f"separated at {r['separated_at_s']:.2f} s, then at least {sep:.4f} m")
+        elif r["min_inter_robot_distance_m"] is not None and r["min_inter_robot_distance_m"] < floor:
             misses.append(f"min distance {r['min_inter_robot_distance_m']:.4f} m")
-        if r["goals_reached"] is None or r["goals_reached"] < r["n_r"]:
+        if not r["complete"]:
+            misses.append(f"{r['status']} after {r['steps']}/{r['steps_planned']} steps (goals unknown)")
+        elif r["goals_reached"] is None or r["goals_reached"] < r["n_r"]:
             misses.append(f"goals {r['goals_reached']}/{r['n_r']}")
         if r["peak_rss_mb"] is not None and r["peak_rss_mb"] >= TARGET_EVERY_RUN["peak_rss_mb_below"]:
             misses.append(f"peak RSS {r['peak_rss_mb']:.0f} MB")
@@ -545,7 +592,7 @@ def target_rows(records: Sequence[dict]) -> list[dict]:
                 "case_id": r["case_id"],
                 "measured": None,
                 "met": not misses,
-                "note": "met" if not misses else "missed: " + ", ".join(misses),
+                "note": ("met" if not misses else "missed: " + ", ".join(misses)) + "".join(f"; {n}" for n in notes),
             }
         )
     return rows
