@@ -179,6 +179,10 @@ def plot_scaling(bench: SwapBench, decoupled: pd.DataFrame | None = None, fleets
             crowd = [r for r in cases if r["complete"] and r["crowded"]["step_median_ms"]]
             ax_c.plot([r["n_r"] for r in crowd], [r["crowded"]["step_median_ms"] for r in crowd], mk, color=color,
                       mfc=color if fleet == "omni" else "white")  # fmt: skip
+            cut = [r for r in cases if not r["complete"] and r["crowded"]["step_median_ms"]]
+            if cut:
+                ax_c.plot([r["n_r"] for r in cut], [r["crowded"]["step_median_ms"] for r in cut], "^", mfc="none",
+                          color=color, ms=9)  # fmt: skip
             fit = growth_fit(recs, fleet, method)
             if fit is not None:
                 n = np.geomspace(min(fit["robots"]), max(fit["robots"]), 20)
@@ -208,7 +212,7 @@ def plot_scaling(bench: SwapBench, decoupled: pd.DataFrame | None = None, fleets
     ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2)
     _loglog(ax_c)
     ax_c.set_ylabel("median step time in the crowded phase [ms]")
-    ax_c.set_title("growth in the crowded phase (open: mixed fleet)", fontsize=10)
+    ax_c.set_title("crowded phase (open: mixed; triangles: over budget, not fitted)", fontsize=10)
     ax_c.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2)
     fig.tight_layout()
     return fig
