@@ -76,6 +76,8 @@ def test_swap_records_carry_the_promised_fields(small_bench):
         assert r["collision_rows"]["all_pairs"] == 18
         assert r["collision_rows"]["kept_max"] <= 18
         assert r["crowded"]["definition"] == CROWDED_DEFINITION
+        # CPU seconds per wall second of the child over each step: at most one core, and some of it
+        assert 0.0 < r["cpu_share"]["p05"] <= r["cpu_share"]["median"] <= 1.05
     h, w = records
     assert h["priority"] == {"checked_steps": 40, "passed_every_step": True, "first_failure": None}
     assert w["priority"]["checked_steps"] == 0 and w["priority"]["passed_every_step"] is None

@@ -13,6 +13,9 @@ after every step what the step left behind and prints it as one progress line:
 * ``centre_fraction``: the share of robots whose measured position (the state the step
   started from) lies within ``R / 2`` of the circle's centre;
 * ``min_distance_m``: the smallest pair distance of the plant after the step;
+* ``cpu_share``: the CPU time the child got over the step (and the plant step) per second of
+  wall time, about 1 on a free core: a share well below 1 means other work on the machine took
+  the core, and that step's time is inflated;
 * ``priority_ok``: whether :meth:`~hompc.HierarchicalSolution.check_priority` passed
   (``None`` for the weighted baseline, which has no priorities to check). It is called after
   the step's timer stopped, so it costs wall time but not step time.
@@ -33,6 +36,7 @@ against ``log N`` over the finished cases of one fleet and method. The paper exp
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable, Collection, Sequence
 from pathlib import Path
 
@@ -121,14 +125,17 @@ class StepRecorder:
 
     def start(self, mpc, states, t0) -> None:
         self.rows = []
+        self._clock = None
 
     def before_step(self, t, states, mpc) -> list:
+        self._clock = (time.perf_counter(), time.process_time())
         return []
 
     def signals(self) -> dict:
         return {}
 
     def after_step(self, t, dt, states, inputs, new_states, mpc) -> list:
+        wall, cpu = time.perf_counter(), time.process_time()
         res = mpc.last_result
         kept = sum(task.last_rows[0] for task in self.collision_tasks)
         total = sum(task.last_rows[1] for task in self.collision_tasks)
@@ -147,6 +154,9 @@ class StepRecorder:
             ),
             "min_distance_m": _min_distance(after),
             "priority_ok": None,
+            # CPU time this process got over the step and the plant, per second of wall time:
+            # about 1 on an idle core, lower when other work takes the core (a noisy measurement)
+            "cpu_share": _share(self._clock, wall, cpu),
         }
         check = getattr(res.solution, "check_priority", None)
         if self.check and check is not None:
@@ -160,6 +170,12 @@ class StepRecorder:
             _emit({**row, "peak_rss_mb": _own_peak_rss_mb()})
         self.rows.append(row)
         return []
+
+
+def _share(clock, wall: float, cpu: float) -> float | None:
+    if clock is None or wall - clock[0] <= 0:
+        return None
+    return float((cpu - clock[1]) / (wall - clock[0]))
 
 
 def _positions(mpc, states) -> np.ndarray:
@@ -299,6 +315,7 @@ def _swap_record(out: dict) -> tuple[dict, dict]:
         "step_s": np.array([p["step_s"] for p in steps], dtype=float),
         "setup_s": np.array([p["setup_s"] for p in steps], dtype=float),
         "solve_s": np.array([p["solve_s"] for p in steps], dtype=float),
+        "cpu_share": np.array([np.nan if p.get("cpu_share") is None else p["cpu_share"] for p in steps], dtype=float),
         "rows_kept": np.array([p["rows_kept"] for p in steps], dtype=np.int64),
         "rows_all": np.array([p["rows_all"] for p in steps], dtype=np.int64),
         "centre_fraction": np.array([p["centre_fraction"] for p in steps], dtype=float),
@@ -372,6 +389,14 @@ def _swap_record(out: dict) -> tuple[dict, dict]:
     }
     checked = [p["priority_ok"] for p in steps if p.get("priority_ok") is not None]
     failure = next((p.get("priority_error") for p in steps if p.get("priority_ok") is False), None)
+    share = arrays["cpu_share"][np.isfinite(arrays["cpu_share"])]
+    rec["cpu_share"] = {
+        "median": float(np.median(share)) if share.size else None,
+        "p05": float(np.percentile(share, 5)) if share.size else None,
+        "crowded_median": float(np.median(share[crowded[np.isfinite(arrays["cpu_share"])]]))
+        if share.size and crowded[np.isfinite(arrays["cpu_share"])].any()
+        else None,
+    }
     rec["priority"] = {
         "checked_steps": len(checked),
         "passed_every_step": (all(checked) if checked else None),

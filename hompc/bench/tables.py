@@ -197,6 +197,7 @@ def format_swap(records: Sequence[dict], growth: Sequence[dict] = (), targets: S
                 {True: "yes", False: "NO", None: "-"}[r["priority"]["passed_every_step"]],
                 _fmt(r["peak_rss_mb"], ".0f"),
                 _fmt(r["elapsed_s"], ".0f"),
+                _fmt((r.get("cpu_share") or {}).get("median"), ".2f"),
                 r["status"],
             ]
         )
@@ -211,12 +212,12 @@ def format_swap(records: Sequence[dict], growth: Sequence[dict] = (), targets: S
         "prio",
         "MB",
         "case s",
+        "cpu",
         "status",
     ]
     text = tabulate(rows, head, tablefmt="simple", disable_numparse=True)
-    text += "\nRTF = step time / dt over every step of the run; crowd = " + (
-        records[0]["crowded"]["definition"] if records else "the crowded phase"
-    )
+    text += "\nRTF = step time / dt over every step of the run; cpu = median CPU share of the child over a step "
+    text += "(1: a free core); crowd = " + (records[0]["crowded"]["definition"] if records else "the crowded phase")
     for g in growth:
         text += (
             f"\ngrowth, {g['fleet']} {g['method']}: crowded median ~ N^{g['slope']:.2f} "
