@@ -121,6 +121,7 @@ def scaling_frame(records: Sequence[dict]) -> pd.DataFrame:
                     r["priority"]["passed_every_step"]
                 ],
                 "peak RSS [MB]": r["peak_rss_mb"],
+                "CPU share, crowded": (r.get("cpu_share") or {}).get("crowded_median"),
                 "status": r["status"],
             }
         )
