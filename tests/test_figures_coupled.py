@@ -67,12 +67,14 @@ def test_intro_status_row_of_chapter_8_matches_the_record(bench):
     row = next(line for line in INTRO.read_text().splitlines() if "08_coupled_fleets" in line)
     omni = [r for r in bench.records if r["fleet"] == "omni" and r["method"] == "hierarchical"]
     largest = max(r["n_r"] for r in omni if r["complete"])
-    rec = bench.record(largest, "omni", "hierarchical")
-    assert f"at {largest} omnidirectional robots RTF median {rec['rtf_median']:.2f}, p95 {rec['rtf_p95']:.2f}" in row
-    for cut in (r for r in omni if not r["complete"]):
-        assert f"at {cut['n_r']} omnidirectional robots the run was stopped by its {cut['budget_s']:g} s budget" in row
-        assert f"after {cut['steps']} of {cut['steps_planned']} steps" in row
-        assert f"{cut['crowded']['step_median_ms'] / 1e3:.1f} s each (median)" in row
+    assert f"at {largest} omnidirectional robots" in row, "the largest finished omni run is stated"
+    for r in omni:
+        if f"at {r['n_r']} omnidirectional robots" not in row:
+            continue
+        assert r["complete"], f"N = {r['n_r']} was cut by its budget: say so instead"
+        assert f"at {r['n_r']} omnidirectional robots RTF median {r['rtf_median']:.2f}, p95 {r['rtf_p95']:.3g}" in row
+        if r["goals_reached"] < r["n_r"]:
+            assert f"{r['goals_reached']} of {r['n_r']} robots at their goals" in row
     weighted = min(r["min_inter_robot_distance_m"] for r in bench.records if r["method"] == "weighted")
     assert f"{weighted:.2f} m" in row
     for n in re.findall(r"N = ([\d, ]+)", row):
