@@ -362,6 +362,8 @@ def _swap_record(out: dict) -> tuple[dict, dict]:
     rec.update(
         min_inter_robot_distance_m=kp.get("min_inter_robot_distance_m", min(so_far) if so_far else None),
         goals_reached=kp.get("goals_reached"),
+        goals_reachable=kp.get("goals_reachable"),
+        reachable_goals_reached=kp.get("reachable_goals_reached"),
         time_all_goals_s=kp.get("time_all_goals_s"),
         max_final_goal_error_m=kp.get("max_final_goal_error_m"),
         max_collision_slack=kp.get("max_collision_slack"),
@@ -606,7 +608,14 @@ def target_rows(records: Sequence[dict]) -> list[dict]:
         if not r["complete"]:
             misses.append(f"{r['status']} after {r['steps']}/{r['steps_planned']} steps (goals unknown)")
         elif r["goals_reached"] is None or r["goals_reached"] < r["n_r"]:
-            misses.append(f"goals {r['goals_reached']}/{r['n_r']}")
+            reachable, of_them = r.get("goals_reachable"), r.get("reachable_goals_reached")
+            if reachable is not None and reachable < r["n_r"]:
+                misses.append(
+                    f"goals {r['goals_reached']}/{r['n_r']} ({r['n_r'] - reachable} goals lie closer than"
+                    f" d_s + 0.2 m to another and cannot all be reached; {of_them}/{reachable} of the others)"
+                )
+            else:
+                misses.append(f"goals {r['goals_reached']}/{r['n_r']}")
         if r["peak_rss_mb"] is not None and r["peak_rss_mb"] >= TARGET_EVERY_RUN["peak_rss_mb_below"]:
             misses.append(f"peak RSS {r['peak_rss_mb']:.0f} MB")
         if r["priority"]["passed_every_step"] is False:
