@@ -80,3 +80,18 @@ def test_intro_status_row_of_chapter_8_matches_the_record(bench):
     for n in re.findall(r"N = ([\d, ]+)", row):
         for size in n.replace(" ", "").strip(",").split(","):
             assert any(r["n_r"] == int(size) for r in bench.records), f"N = {size} is not in the record"
+
+
+def test_before_after_frame_pairs_the_hierarchical_cases_of_both_records():
+    from hompc.figures.coupled import before_after_frame
+
+    def rec(case, method, median, p95, top, complete=True):
+        return {"case_id": case, "method": method, "fleet": "omni", "n_r": int(case.split("-n")[1].split("-")[0]),
+                "step_median_ms": median, "step_p95_ms": p95, "step_max_ms": top, "complete": complete}  # fmt: skip
+
+    before = [rec("omni-n40-h", "hierarchical", 8.0, 100.0, 300.0), rec("omni-n40-w", "weighted", 1.0, 1.0, 1.0)]
+    now = [rec("omni-n40-h", "hierarchical", 4.0, 25.0, 100.0), rec("omni-n100-h", "hierarchical", 1.0, 1.0, 1.0)]
+    frame = before_after_frame(now, before)
+    assert list(frame.index) == [("omni", 40)]
+    row = frame.loc[("omni", 40)]
+    assert row["median before / now"] == 2.0 and row["p95 before / now"] == 4.0 and row["max before / now"] == 3.0

@@ -37,6 +37,7 @@ __all__ = [
     "load_swap_bench",
     "decoupled_rtf",
     "scaling_frame",
+    "before_after_frame",
     "target_frame",
     "min_distance_series",
     "run_swaps",
@@ -126,6 +127,27 @@ def scaling_frame(records: Sequence[dict]) -> pd.DataFrame:
             }
         )
     return pd.DataFrame(rows).set_index(["fleet", "method", "N"])
+
+
+def before_after_frame(records: Sequence[dict], before: Sequence[dict] | None = None) -> pd.DataFrame:
+    """The hierarchical cases of both records: step median, p95 and max before the crowded-phase
+    solver work (``bench/rtf_swap_before.json``, solver of commit 0094f57) and now, and their ratios."""
+    if before is None:
+        before = json.loads((BENCH_DIR / "rtf_swap_before.json").read_text())["records"]
+    old = {r["case_id"]: r for r in before if r["method"] == "hierarchical"}
+    rows = []
+    for r in records:
+        b = old.get(r["case_id"])
+        if b is None:
+            continue
+        row = {"fleet": r["fleet"], "N": r["n_r"]}
+        for key, label in (("step_median_ms", "median"), ("step_p95_ms", "p95"), ("step_max_ms", "max")):
+            row[f"{label} before [ms]"] = b[key]
+            row[f"{label} now [ms]"] = r[key]
+            row[f"{label} before / now"] = b[key] / r[key] if b[key] and r[key] else np.nan
+        row["complete before / now"] = f"{b['complete']} / {r['complete']}"
+        rows.append(row)
+    return pd.DataFrame(rows).set_index(["fleet", "N"]).sort_index()
 
 
 def target_frame(records: Sequence[dict]) -> pd.DataFrame:

@@ -8,8 +8,11 @@ generation), with every piece split into the independent components of the rows 
   independent blocks of ``A_p N_{p-1}`` (a dense SVD each, equal shapes batched);
 * :func:`solve_components`: the QP of a working set of rows, by the components that no row of
   the set couples: small ones dense (eqs. 9-12 by :func:`hompc.qp.level_qp_arrays`, quadprog),
-  large ones (robots in a jam) sparse, PIQP naming the active rows and quadprog solving with
-  them exactly.
+  large ones (robots in a jam) sparse, PIQP naming the active rows and one sparse KKT solve
+  on them making the answer exact (:func:`_piqp_polished`).
+
+Across MPC steps each level remembers its final working rows by :func:`row_keys` (a warm
+start; ``warm`` of :func:`hompc.solve_hierarchical`).
 """
 
 from __future__ import annotations
@@ -128,7 +131,10 @@ class _SparseLevel:
         return z, _labels([self.base, self.M, CN, HN], self.M.shape[1])
 
     def warm_start(self) -> np.ndarray | None:
-        """Seed the working sets with the rows active in the last call (``opts.warm``); their keys."""
+        """Seed the working sets with the last call's final working rows (``opts.warm``).
+
+        Returns the keys of this call's rows (``None`` without a warm store).
+        """
         warm = self.w.opts.warm
         if warm is None:
             return None

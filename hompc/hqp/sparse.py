@@ -14,13 +14,16 @@ would work on dense ``n x n`` matrices. Yet such a hierarchy is sparse in two wa
 * **Activity.** Of the many collision rows only those of robots in contact are active. A level
   QP (8) is solved by constraint generation (:func:`hompc.hqp.components.solve_sparse_level`): the
   QP of a working set of rows splits into independent components wherever no row of the set
-  couples them, and each component is a small dense QP. Rows left out that the answer violates
-  join the set, until none does: then the answer is the optimum of the whole level QP.
+  couples them; a small component is a dense QP, a jam of robots a sparse one (PIQP, made exact
+  by one KKT solve). Rows left out that the answer violates join the set, until none does: then
+  the answer is the optimum of the whole level QP. The working sets start from the last MPC
+  step's (``warm``).
 
 The answers are those of the dense steps up to round-off (same optima, computed in other
 pieces), not bit for bit. :func:`hompc.solve_hierarchical` takes this path for one large block
-with sparse rows (``sparse="auto"``); ``sparse=False`` or ``fast_paths=False`` keep the dense
-steps, which the tests compare against.
+with sparse rows (``sparse="auto"``), whether it is the whole hierarchy or one block of a
+split one; ``sparse=False`` or ``fast_paths=False`` keep the dense steps, which the tests
+compare against.
 """
 
 from __future__ import annotations
