@@ -379,13 +379,31 @@ def solve_components(i, M, res, CN, gap, HN, held_gap, opts, memo=None, ids=None
     used = set()
     labels = _labels([M, CN, HN], nz)
     sizes = np.bincount(labels)
-    for c in np.flatnonzero(sizes >= SPARSE_QP_MIN_COLUMNS):
+    moving = _moving(labels, sizes.size, ((M, res != 0), (CN, gap < 0), (HN, held_gap < 0)))
+    for c in np.flatnonzero(moving & (sizes >= SPARSE_QP_MIN_COLUMNS)):
         cols = np.flatnonzero(labels == c)
         _solve_big(i, M, res, CN, gap, HN, held_gap, opts, cols, z, used, memo, ids)
-    small = np.flatnonzero(sizes < SPARSE_QP_MIN_COLUMNS)
+    small = np.flatnonzero(moving & (sizes < SPARSE_QP_MIN_COLUMNS))
     if small.size:
         _solve_small(i, M, res, CN, gap, HN, held_gap, opts, z, used, memo, ids, _Parts(labels, small))
     return z, used
+
+
+def _moving(labels: np.ndarray, K: int, pairs) -> np.ndarray:
+    """(K,) the components whose QP can move ``z``: some row of ``pairs`` ``(R, mask)`` with ``mask`` set lies in them.
+
+    Elsewhere every residual of the level is zero and every row holds at ``z = 0`` (gaps ``>= 0``),
+    so ``z = 0`` is the component's optimum: the cost is ``sigma/2 ||z||^2`` alone.
+    """
+    out = np.zeros(K, dtype=bool)
+    for R, mask in pairs:
+        rows = np.flatnonzero(mask)
+        if rows.size:
+            R = sp.csr_array(R)
+            starts = R.indptr[rows]
+            has = R.indptr[rows + 1] > starts
+            out[labels[R.indices[starts[has]]]] = True
+    return out
 
 
 def _rows_on(X, cols: np.ndarray):
