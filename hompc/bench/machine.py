@@ -95,5 +95,27 @@ def _own_peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def source_revision() -> dict | None:
+    """The git commit of the checkout this hompc was imported from, and whether tracked files differ.
+
+    ``None`` outside a git checkout (an installed copy) or without git.
+    """
+    import subprocess
+
+    root = Path(__file__).resolve().parents[2]
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10)
+        if head.returncode != 0:
+            return None
+        diff = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no", "hompc"],
+                              capture_output=True, text=True, timeout=10)  # fmt: skip
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return {"commit": head.stdout.strip(), "hompc_modified": bool(diff.stdout.strip())}
+
+
+_REVISION = source_revision()  # read when the measuring process imports hompc.bench, not when it reports
+
+
 def _meta() -> dict:
-    return {"machine": machine_info(), "versions": package_versions(), "measured_at": _now()}
+    return {"machine": machine_info(), "versions": package_versions(), "source": _REVISION, "measured_at": _now()}

@@ -410,6 +410,7 @@ def _swap_record(out: dict) -> tuple[dict, dict]:
     rec["error"] = out["stderr"][-500:] if out["status"] == "error" else ""
     if result:
         rec.update(machine=result["machine"], versions=result["versions"], measured_at=result["measured_at"])
+        rec["source"] = result.get("source")
     else:
         rec.update(_meta())
     return rec, arrays
