@@ -167,3 +167,40 @@ def test_warm_must_be_a_dict():
 
     with pytest.raises(TaskError, match="warm must be a dict"):
         solve_hierarchical([Task(A=np.eye(2), b=[1.0, 2.0])], warm=[1, 2])
+
+
+def _jam(n_robots: int = 20):
+    """A one-step hierarchy of robots packed closer than they may be: collision rows couple them all."""
+    rng = np.random.default_rng(1)
+    start = rng.uniform(-1.5, 1.5, size=(n_robots, 2)) * np.array([[1.0, 0.3]])
+    levels = [CollisionAvoidance(0.2), Goal(-start), InputMinimisation()]
+    mpc = HOMPC([Omnidirectional() for _ in range(n_robots)], levels)
+    res = mpc.step([p.copy() for p in start])
+    return mpc.build(res.point)[0]
+
+
+def test_components_fall_back_to_the_backend_with_the_same_optimum(monkeypatch):
+    """If PIQP refuses a jam and the backend is not quadprog itself, each component's QP goes through
+    the backend's retry ladder (hompc.hqp.level_qp.full); the optimum is the dense steps' one."""
+    import hompc.hqp.components as components
+    from hompc.backends.quadprog_backend import QuadprogBackend
+
+    class Wrapped(QuadprogBackend):  # not quadprog's own type: the direct quadprog calls are skipped
+        pass
+
+    hierarchy = _jam()
+    dense = solve_hierarchical(hierarchy, sparse=False)
+    sizes = []
+    real_full = components._full_qp
+
+    def counting(i, M, *args):
+        sizes.append(M.shape[1])
+        return real_full(i, M, *args)
+
+    monkeypatch.setattr(components, "_piqp_sparse", lambda *args: None)
+    monkeypatch.setattr(components, "_full_qp", counting)
+    sparse = solve_hierarchical(hierarchy, sparse=True, backend=Wrapped())
+    sparse.check_priority()
+    assert _per_level_gap(sparse, dense) <= 1e-6
+    assert max(sizes) >= components.SPARSE_QP_MIN_COLUMNS, "no large component went to the backend"
+    assert min(sizes) < components.SPARSE_QP_MIN_COLUMNS, "no small component went to the backend"

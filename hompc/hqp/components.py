@@ -9,7 +9,7 @@ generation), with every piece split into the independent components of the rows 
 * :func:`solve_components`: the QP of a working set of rows, by the components that no row of
   the set couples: small ones dense (eqs. 9-12 by :func:`hompc.qp.level_qp_arrays`, quadprog),
   large ones (robots in a jam) sparse, PIQP naming the active rows and one sparse KKT solve
-  on them making the answer exact (:func:`_piqp_polished`).
+  on them making the answer exact (``_piqp_polished``).
 
 Across MPC steps each level remembers its final working rows by :func:`row_keys` (a warm
 start; ``warm`` of :func:`hompc.solve_hierarchical`).
@@ -365,7 +365,7 @@ def solve_components(i, M, res, CN, gap, HN, held_gap, opts, memo=None, ids=None
     ``mu >= 0``, ``HN z <= held_gap``. Coordinates that no row couples are separate QPs. Each
     is eqs. (9)-(12) by :func:`hompc.qp.level_qp_arrays`: a small component dense, by
     quadprog; a large one (``SPARSE_QP_MIN_COLUMNS`` coordinates or more: robots in contact,
-    a jam) sparse, by PIQP's sparse interior point, made exact by :func:`_piqp_polished`. If
+    a jam) sparse, by PIQP's sparse interior point, made exact by ``_piqp_polished``. If
     the solvers refuse, the full QP of that component goes through the backend with the retry
     ladder (:func:`hompc.hqp.level_qp.full`).
 
@@ -432,24 +432,20 @@ def _solve_big(i, M, res, CN, gap, HN, held_gap, opts, cols, z, used, memo, ids)
     if xi is not None:
         zc = xi[:nb]
     else:
-        keep = np.ones(rh.size, bool)
-        zc, _tol, solver = full(
-            i,
-            Mc.toarray(),
-            -res[rm],
-            Cc.toarray(),
-            gap[rc],
-            np.zeros(nb),
-            np.eye(nb),
-            Hc.toarray(),
-            held_gap[rh],
-            keep,
-            opts,
-        )
+        zc, solver = _full_qp(i, Mc.toarray(), res[rm], Cc.toarray(), gap[rc], Hc.toarray(), held_gap[rh], opts)
     z[cols] = zc
     used.add(solver)
     if key is not None:
         memo[key] = zc
+
+
+def _full_qp(i, M, res, CN, gap, HN, held_gap, opts):
+    """One component's QP (dense arrays) through the backend with the retry ladder of
+    :func:`hompc.hqp.level_qp.full`, when the direct solvers refused: ``(z, solver name)``."""
+    nb = M.shape[1]
+    keep = np.ones(held_gap.size, bool)
+    z, _tol, solver = full(i, M, -res, CN, gap, np.zeros(nb), np.eye(nb), HN, held_gap, keep, opts)
+    return z, solver
 
 
 def _piqp_polished(Q, p, G, rhs) -> tuple[np.ndarray | None, str]:
@@ -633,20 +629,7 @@ def _solve_small(i, M, res, CN, gap, HN, held_gap, opts, z, used, memo, ids, par
         if xi is not None and np.isfinite(xi).all():
             zc, solver = xi[:nb], "quadprog"
         else:
-            keep = np.ones(rh.size, bool)
-            zc, _tol, solver = full(
-                i,
-                blocks_m[c],
-                -res[rm],
-                blocks_c[c],
-                gap[rc],
-                np.zeros(nb),
-                np.eye(nb),
-                blocks_h[c],
-                held_gap[rh],
-                keep,
-                opts,
-            )
+            zc, solver = _full_qp(i, blocks_m[c], res[rm], blocks_c[c], gap[rc], blocks_h[c], held_gap[rh], opts)
         z[cols] = zc
         used.add(solver)
         if key is not None:

@@ -77,7 +77,7 @@ class BlockStack:
 
     State between levels, one row per block: ``x`` (B, nb), ``N`` (B, nb, nz), the held rows
     ``held_C`` (B, h, nb) with bounds ``held_bound`` (B, h), and the drift allowances
-    (:class:`_Allowances`, computed when the reports are read) accumulated step by step.
+    (``_Allowances``, computed when the reports are read) accumulated step by step.
     """
 
     def __init__(self, group, members, opts, out, state=None) -> None:
