@@ -139,7 +139,7 @@ class _SparseLevel:
         if warm is None:
             return None
         w = self.w
-        keys = row_keys(w.C_all[: w.h + w.k], w.off)
+        keys = w.row_keys()[: w.h + w.k]
         last = warm.get(w.i)
         if last is not None and last.size:
             seen = np.isin(keys, last)
@@ -420,12 +420,10 @@ def _rows_on(X, cols: np.ndarray):
 def _solve_big(i, M, res, CN, gap, HN, held_gap, opts, cols, z, used, memo, ids) -> None:
     """One large component: its rows, eqs. (9)-(12) sparse, PIQP (or the full QP if PIQP fails)."""
     (Mc, rm), (Cc, rc), (Hc, rh) = (_rows_on(X, cols) for X in (M, CN, HN))
-    key = None
-    if memo is not None and ids is not None:
-        key = (cols.tobytes(), ids[0][rc].tobytes(), ids[1][rh].tobytes())
-        if key in memo:
-            z[cols] = memo[key]
-            return
+    key = _memo_key(memo, ids, cols, rc, rh)
+    if key is not None and key in memo:
+        z[cols] = memo[key]
+        return
     Q, p, G, rhs = level_qp_arrays(Mc, res[rm], Cc, gap[rc], Hc, held_gap[rh], opts.sigma)
     nb = cols.size
     xi, solver = _piqp_polished(Q, p, G, rhs)
@@ -433,6 +431,19 @@ def _solve_big(i, M, res, CN, gap, HN, held_gap, opts, cols, z, used, memo, ids)
         zc = xi[:nb]
     else:
         zc, solver = _full_qp(i, Mc.toarray(), res[rm], Cc.toarray(), gap[rc], Hc.toarray(), held_gap[rh], opts)
+    _keep(z, cols, zc, used, solver, memo, key)
+
+
+def _memo_key(memo, ids, cols: np.ndarray, own_rows: np.ndarray, held_rows: np.ndarray):
+    """The memo's key of a component: its columns and the ids of its own and held working rows
+    (``None`` without a memo or without row ids)."""
+    if memo is None or ids is None:
+        return None
+    return (cols.tobytes(), ids[0][own_rows].tobytes(), ids[1][held_rows].tobytes())
+
+
+def _keep(z, cols, zc, used, solver, memo, key) -> None:
+    """A component's answer into ``z``, its solver's name into ``used``, and into the memo."""
     z[cols] = zc
     used.add(solver)
     if key is not None:
@@ -454,11 +465,12 @@ def _piqp_polished(Q, p, G, rhs) -> tuple[np.ndarray | None, str]:
     An interior point stops at a tolerance, and the regulariser ``sigma`` of eq. (9) makes the
     optimum sensitive to it (a dual residual ``eps`` moves ``z`` by about ``eps / sigma``). So
     PIQP's answer only names the active rows ``W`` (positive multipliers). The optimum of the
-    QP with ``W`` held as equalities is then one sparse KKT solve (:func:`_kkt_polish`); it
-    is the optimum of the whole QP if it satisfies every row and PIQP's nonnegative multipliers
-    make it stationary (a QP with ``Q`` positive definite has one minimiser on each face). If
-    that check fails, quadprog solves with the rows PIQP found active, and rows its answer
-    violates join, as in constraint generation (:func:`_polish`).
+    QP with ``W`` held as equalities is then one sparse KKT solve (:func:`_kkt_polish`), taken
+    if it passes that function's check: every row holds, and its multipliers are nonnegative
+    (a QP with ``Q`` positive definite has one minimiser on each face) or, at a degenerate
+    vertex, it lies within ``KKT_NEAR`` of PIQP's answer. If the check fails, quadprog solves
+    with the rows PIQP found active, and rows its answer violates join, as in constraint
+    generation (:func:`_polish`).
 
     Returns ``(xi, the solvers that answered)``, ``xi = None`` if PIQP and quadprog both fail.
     """
@@ -615,12 +627,10 @@ def _solve_small(i, M, res, CN, gap, HN, held_gap, opts, z, used, memo, ids, par
         rm, rc, rh = rows_m[c], rows_c[c], rows_h[c]
         if not (rm.size or rc.size or rh.size):
             continue  # no row touches these columns: z = 0 is their optimum
-        key = None
-        if memo is not None and ids is not None:
-            key = (cols.tobytes(), ids[0][rc].tobytes(), ids[1][rh].tobytes())
-            if key in memo:
-                z[cols] = memo[key]
-                continue
+        key = _memo_key(memo, ids, cols, rc, rh)
+        if key is not None and key in memo:
+            z[cols] = memo[key]
+            continue
         nb = cols.size
         Q, p, G, rhs = level_qp_arrays(
             blocks_m[c], res[rm], blocks_c[c], gap[rc], blocks_h[c], held_gap[rh], opts.sigma
@@ -630,7 +640,4 @@ def _solve_small(i, M, res, CN, gap, HN, held_gap, opts, z, used, memo, ids, par
             zc, solver = xi[:nb], "quadprog"
         else:
             zc, solver = _full_qp(i, blocks_m[c], res[rm], blocks_c[c], gap[rc], blocks_h[c], held_gap[rh], opts)
-        z[cols] = zc
-        used.add(solver)
-        if key is not None:
-            memo[key] = zc
+        _keep(z, cols, zc, used, solver, memo, key)

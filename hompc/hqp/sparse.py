@@ -67,6 +67,7 @@ class SparseBlock(OneBlock):
         self.eq_held: list[int] = []
         self.steps: list[tuple] = []
         self._norms = None  # ||c|| of every stacked row, when first needed
+        self._keys = None  # the warm start's key of every stacked row, when first needed
 
     solve_level_qp = components.solve_sparse_level
     """Eq. (8): :func:`hompc.hqp.components.solve_sparse_level`."""
@@ -81,6 +82,12 @@ class SparseBlock(OneBlock):
     def still_touch(self, CN, norms: np.ndarray) -> np.ndarray:
         """The drop test of :mod:`hompc.hqp.held` on rows ``C N`` whose ``||c||`` are ``norms``."""
         return row_norms_sparse(CN) > self.opts.drop_tolerance * np.maximum(norms, 1e-300)
+
+    def row_keys(self) -> np.ndarray:
+        """The warm start's key of every stacked inequality row (:func:`hompc.hqp.components.row_keys`), once."""
+        if self._keys is None:
+            self._keys = components.row_keys(self.C_all, self.off)
+        return self._keys
 
     def row_norms(self) -> np.ndarray:
         """``||c||`` of every stacked inequality row, computed once."""
