@@ -45,7 +45,7 @@ def _random_qp(seed: int, robots: int = 12, duplicates: int = 0):
 def test_polished_answer_equals_quadprog(seed, duplicates):
     Q, p, G, rhs = _random_qp(seed, duplicates=duplicates)
     exact = _quadprog(Q.toarray(), p, G.toarray(), rhs)
-    xi, solver = _piqp_polished(Q, p, G, rhs)
+    xi, solver = _piqp_polished(Q, p, G, rhs, floor=1e-6)
     assert solver.startswith("piqp (sparse) + ")
     assert np.max(G @ xi - rhs) <= 1e-9
     np.testing.assert_allclose(xi, exact, rtol=0, atol=1e-8 * max(1.0, np.abs(exact).max()))
@@ -55,7 +55,7 @@ def test_a_degenerate_vertex_is_solved_by_the_kkt_step():
     Q, p, G, rhs = _random_qp(3, duplicates=80)
     exact = _quadprog(Q.toarray(), p, G.toarray(), rhs)
     active = int(np.count_nonzero(rhs - G @ exact <= 1e-9))
-    xi, solver = _piqp_polished(Q, p, G, rhs)
+    xi, solver = _piqp_polished(Q, p, G, rhs, floor=1e-6)
     assert solver == "piqp (sparse) + KKT"
     assert active > 0
     np.testing.assert_allclose(xi, exact, atol=1e-8)
@@ -70,4 +70,4 @@ def test_a_wrong_face_is_refused():
     assert slack[inactive] > 1e-3
     lam = np.zeros(G.shape[0])
     lam[inactive] = 1.0  # claims the row is active: the face minimiser moves onto it
-    assert _kkt_polish(Q, p, sp.csr_array(G), rhs, exact, lam) is None
+    assert _kkt_polish(Q, p, sp.csr_array(G), rhs, exact, lam, 1e-6) is None

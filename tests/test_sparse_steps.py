@@ -190,17 +190,19 @@ def test_components_fall_back_to_the_backend_with_the_same_optimum(monkeypatch):
 
     hierarchy = _jam()
     dense = solve_hierarchical(hierarchy, sparse=False)
-    sizes = []
+    work = []  # n^2 m of each component QP that went to the backend
     real_full = components._full_qp
 
-    def counting(i, M, *args):
-        sizes.append(M.shape[1])
-        return real_full(i, M, *args)
+    def counting(i, M, res, CN, gap, HN, *args):
+        n, k = M.shape[1] + CN.shape[0], CN.shape[0]
+        work.append(n * n * (2 * k + HN.shape[0]))
+        return real_full(i, M, res, CN, gap, HN, *args)
 
     monkeypatch.setattr(components, "_piqp_sparse", lambda *args: None)
     monkeypatch.setattr(components, "_full_qp", counting)
+    monkeypatch.setattr(components, "SPARSE_QP_MIN_WORK", 1e6)  # the jam's big components count as large
     sparse = solve_hierarchical(hierarchy, sparse=True, backend=Wrapped())
     sparse.check_priority()
     assert _per_level_gap(sparse, dense) <= 1e-6
-    assert max(sizes) >= components.SPARSE_QP_MIN_COLUMNS, "no large component went to the backend"
-    assert min(sizes) < components.SPARSE_QP_MIN_COLUMNS, "no small component went to the backend"
+    assert max(work) >= components.SPARSE_QP_MIN_WORK, "no large component went to the backend"
+    assert min(work) < components.SPARSE_QP_MIN_WORK, "no small component went to the backend"

@@ -7,8 +7,8 @@ generation), with every piece split into the independent components of the rows 
 * :func:`components_closed_form`: the closed form and null space of an equality level, by the
   independent blocks of ``A_p N_{p-1}`` (a dense SVD each, equal shapes batched);
 * :func:`solve_components`: the QP of a working set of rows, by the components that no row of
-  the set couples: small ones dense (eqs. 9-12 by :func:`hompc.qp.level_qp_arrays`, quadprog),
-  large ones (robots in a jam) sparse, PIQP naming the active rows and one sparse KKT solve
+  the set couples: most dense (eqs. 9-12 by :func:`hompc.qp.level_qp_arrays`, quadprog), the
+  large ones (many robots in a jam) sparse, PIQP naming the active rows and one sparse KKT solve
   on them making the answer exact (``_piqp_polished``).
 
 Across MPC steps each level remembers its final working rows by :func:`row_keys` (a warm
@@ -351,8 +351,17 @@ def components_closed_form(M, res: np.ndarray, sigma: float, tau: float):
     return z, (V, rank)
 
 
-SPARSE_QP_MIN_COLUMNS = 48
-"""Components of a round with at least this many coordinates go to PIQP's sparse solver, smaller ones to quadprog."""
+SPARSE_QP_MIN_WORK = 1e7
+"""A component's QP with ``n`` variables and ``m`` rows goes to PIQP's sparse solver (with the KKT
+polish) when ``n^2 m`` reaches this, otherwise to quadprog, dense, with all of its rows.
+
+``n^2 m`` models the cost of quadprog's dual active set (about 2-4 ns per unit here). Measured on
+the crowded steps of the 40-robot omni swap and the 50-robot mixed swap (captured component
+QPs, CPU time of both solvers on each): 100 variables and 440 rows, 9 ms by quadprog and 2.7 ms by
+PIQP; 190 and 810, 59 ms against 6 ms; 240 and 1,070, 220 ms against 8 ms; but the mixed fleet's
+goal levels (100-175 variables, 40-250 rows) take 0.5-6 ms by quadprog and 2-45 ms by PIQP, whose
+degenerate active rows with tiny multipliers defeat the KKT polish. quadprog is exact where it runs.
+"""
 
 SPARSE_QP_EPS = 1e-9
 """Absolute tolerance of PIQP on a large component (enough to name its active rows; see :func:`_piqp_polished`)."""
@@ -363,9 +372,10 @@ def solve_components(i, M, res, CN, gap, HN, held_gap, opts, memo=None, ids=None
 
     ``min 1/2 ||M z + res||^2 + sigma/2 ||z||^2 + 1/2 ||mu||^2`` s.t. ``CN z - mu <= gap``,
     ``mu >= 0``, ``HN z <= held_gap``. Coordinates that no row couples are separate QPs. Each
-    is eqs. (9)-(12) by :func:`hompc.qp.level_qp_arrays`: a small component dense, by
-    quadprog; a large one (``SPARSE_QP_MIN_COLUMNS`` coordinates or more: robots in contact,
-    a jam) sparse, by PIQP's sparse interior point, made exact by ``_piqp_polished``. If
+    is eqs. (9)-(12) by :func:`hompc.qp.level_qp_arrays`: a component dense, by quadprog with
+    all of its rows, unless it is large (``n^2 m >= SPARSE_QP_MIN_WORK`` for ``n`` variables and
+    ``m`` rows: many robots in a jam); a large one sparse, by PIQP's sparse interior point, made
+    exact by ``_piqp_polished``. If
     the solvers refuse, the full QP of that component goes through the backend with the retry
     ladder (:func:`hompc.hqp.level_qp.full`).
 
@@ -380,10 +390,14 @@ def solve_components(i, M, res, CN, gap, HN, held_gap, opts, memo=None, ids=None
     labels = _labels([M, CN, HN], nz)
     sizes = np.bincount(labels)
     moving = _moving(labels, sizes.size, ((M, res != 0), (CN, gap < 0), (HN, held_gap < 0)))
-    for c in np.flatnonzero(moving & (sizes >= SPARSE_QP_MIN_COLUMNS)):
+    own = _per_component(labels, sizes.size, CN)
+    variables = sizes + own  # z and the slacks mu of the component's own rows
+    rows = 2 * own + _per_component(labels, sizes.size, HN)  # CN z - mu <= gap, mu >= 0, held rows
+    large = variables.astype(float) ** 2 * rows >= SPARSE_QP_MIN_WORK
+    for c in np.flatnonzero(moving & large):
         cols = np.flatnonzero(labels == c)
         _solve_big(i, M, res, CN, gap, HN, held_gap, opts, cols, z, used, memo, ids)
-    small = np.flatnonzero(moving & (sizes < SPARSE_QP_MIN_COLUMNS))
+    small = np.flatnonzero(moving & ~large)
     if small.size:
         _solve_small(i, M, res, CN, gap, HN, held_gap, opts, z, used, memo, ids, _Parts(labels, small))
     return z, used
@@ -406,6 +420,13 @@ def _moving(labels: np.ndarray, K: int, pairs) -> np.ndarray:
     return out
 
 
+def _per_component(labels: np.ndarray, K: int, X) -> np.ndarray:
+    """(K,) how many rows of ``X`` lie in each component (every row lies inside one: ``labels`` come from them)."""
+    X = sp.csr_array(X)
+    starts = X.indptr[:-1][np.diff(X.indptr) > 0]
+    return np.bincount(labels[X.indices[starts]], minlength=K)
+
+
 def _rows_on(X, cols: np.ndarray):
     """The rows of ``X`` whose entries all lie in ``cols``, restricted to those columns: ``(X_sub, row ids)``."""
     X = sp.csr_array(X)
@@ -426,7 +447,7 @@ def _solve_big(i, M, res, CN, gap, HN, held_gap, opts, cols, z, used, memo, ids)
         return
     Q, p, G, rhs = level_qp_arrays(Mc, res[rm], Cc, gap[rc], Hc, held_gap[rh], opts.sigma)
     nb = cols.size
-    xi, solver = _piqp_polished(Q, p, G, rhs)
+    xi, solver = _piqp_polished(Q, p, G, rhs, floor=min(opts.sigma, 1.0))
     if xi is not None:
         zc = xi[:nb]
     else:
@@ -459,18 +480,19 @@ def _full_qp(i, M, res, CN, gap, HN, held_gap, opts):
     return z, solver
 
 
-def _piqp_polished(Q, p, G, rhs) -> tuple[np.ndarray | None, str]:
+def _piqp_polished(Q, p, G, rhs, *, floor: float) -> tuple[np.ndarray | None, str]:
     """The exact optimum of a large component: PIQP finds the active rows, a KKT solve makes it exact.
 
     An interior point stops at a tolerance, and the regulariser ``sigma`` of eq. (9) makes the
     optimum sensitive to it (a dual residual ``eps`` moves ``z`` by about ``eps / sigma``). So
     PIQP's answer only names the active rows ``W`` (positive multipliers). The optimum of the
     QP with ``W`` held as equalities is then one sparse KKT solve (:func:`_kkt_polish`), taken
-    if it passes that function's check: every row holds, and its multipliers are nonnegative
-    (a QP with ``Q`` positive definite has one minimiser on each face) or, at a degenerate
-    vertex, it lies within ``KKT_NEAR`` of PIQP's answer. If the check fails, quadprog solves
-    with the rows PIQP found active, and rows its answer violates join, as in constraint
-    generation (:func:`_polish`).
+    if it passes that function's check: every row holds, and its negative multipliers are too
+    small to move the optimum by more than ``KKT_NEAR`` (``floor``: a lower bound on the
+    eigenvalues of ``Q``, ``min(sigma, 1)`` for eq. 9), or, at a degenerate vertex, it lies
+    within ``KKT_NEAR`` of PIQP's answer. If the check fails, quadprog solves with the rows
+    PIQP found active, and rows its answer violates join, as in constraint generation
+    (:func:`_polish`).
 
     Returns ``(xi, the solvers that answered)``, ``xi = None`` if PIQP and quadprog both fail.
     """
@@ -481,7 +503,7 @@ def _piqp_polished(Q, p, G, rhs) -> tuple[np.ndarray | None, str]:
     if G.shape[0] == 0:
         return xi, "piqp (sparse)"
     G = sp.csr_array(G)
-    exact = _kkt_polish(Q, p, G, rhs, xi, lam)
+    exact = _kkt_polish(Q, p, G, rhs, xi, lam, floor)
     if exact is not None:
         return exact, "piqp (sparse) + KKT"
     active = rhs - G @ xi <= 1e-6 * np.maximum(1.0, np.abs(rhs))
@@ -499,10 +521,10 @@ KKT_HOLD = 1e-9
 """Every row must hold on the face's minimiser to this (relative to ``max(1, |rhs|)``), as held rows do."""
 
 KKT_NEAR = 1e-6
-"""A face whose multipliers are not all nonnegative is still taken within this of PIQP's answer (relative)."""
+"""How far (relative) a face's minimiser may lie from the optimum by its multipliers' bound, or from PIQP's answer."""
 
 
-def _kkt_polish(Q, p, G, rhs, xi: np.ndarray, lam: np.ndarray) -> np.ndarray | None:
+def _kkt_polish(Q, p, G, rhs, xi: np.ndarray, lam: np.ndarray, floor: float) -> np.ndarray | None:
     """The minimiser of ``1/2 xi^T Q xi + p^T xi`` with the rows ``W`` of ``G xi <= rhs`` active.
 
     ``xi`` and ``lam`` are PIQP's answer and multipliers. ``W`` starts as the rows whose
@@ -511,12 +533,22 @@ def _kkt_polish(Q, p, G, rhs, xi: np.ndarray, lam: np.ndarray) -> np.ndarray | N
     join ``W`` and the face is solved again (``KKT_TRIES`` times); if that fails, the rows with a
     smaller multiplier (weakly active: both about zero) join and the search starts once more.
 
-    The answer is returned only if every row holds on it (``KKT_HOLD``, relative) and either
-    the KKT solve's own multipliers are nonnegative (``>= -1e-9`` of the largest): a QP with
-    ``Q`` positive definite has one minimiser on each face, so that face gives the optimum,
-    exactly; or, at a degenerate vertex (more active rows than free directions, multipliers not
-    unique, the solve's own ones of mixed sign), it lies within ``KKT_NEAR`` (relative) of
-    PIQP's answer, which PIQP certified to its tolerance ``SPARSE_QP_EPS``.
+    The answer ``x`` is returned only if every row holds on it (``KKT_HOLD``, relative) and
+    either of:
+
+    * the KKT solve's own multipliers bound its distance to the optimum. ``x`` is exactly
+      the optimum of the QP whose linear term is ``p + G_W^T nu``, ``nu`` the negative part of
+      the multipliers (the positive part is then a valid set of them), and the optimum of a
+      QP whose ``Q`` has every eigenvalue ``>= floor`` moves by at most ``||dp|| / floor`` when
+      ``p`` moves by ``dp``. So ``||G_W^T nu|| <= KKT_NEAR floor max(1, |x|)`` keeps ``x``
+      within ``KKT_NEAR`` (relative) of the optimum; with nonnegative multipliers it is the
+      optimum. (Without ``floor``, a multiplier of ``-1e-9`` once let through a face 1e-3
+      away: ``sigma = 1e-6`` magnifies a multiplier's error a millionfold.)
+    * at a degenerate vertex (more active rows than free directions, multipliers not unique,
+      the solve's own ones of mixed sign) it lies within ``KKT_NEAR`` (relative) of PIQP's
+      answer. This is not a proof: PIQP stops at ``SPARSE_QP_EPS`` on its residuals, not on
+      ``x``. It is what the omni jams need (250 rows active on 240 variables), measured
+      against quadprog on their captured QPs: within 2e-8 on all of them.
     """
     slack = rhs - G @ xi
     top = max(1.0, float(lam.max()))
@@ -525,7 +557,7 @@ def _kkt_polish(Q, p, G, rhs, xi: np.ndarray, lam: np.ndarray) -> np.ndarray | N
     for W in (strong, weak) if (weak & ~strong).any() else (strong,):
         W = W.copy()
         for _ in range(KKT_TRIES):
-            out, over = _kkt_face(Q, p, G, rhs, W, xi)
+            out, over = _kkt_face(Q, p, G, rhs, W, xi, floor)
             if out is not None:
                 return out
             if over is None or not over.any():
@@ -534,7 +566,7 @@ def _kkt_polish(Q, p, G, rhs, xi: np.ndarray, lam: np.ndarray) -> np.ndarray | N
     return None
 
 
-def _kkt_face(Q, p, G, rhs, W: np.ndarray, start: np.ndarray):
+def _kkt_face(Q, p, G, rhs, W: np.ndarray, start: np.ndarray, floor: float):
     """One try of :func:`_kkt_polish` with the face ``W`` (boolean mask of rows).
 
     One sparse LU of the quasi-definite ``[[Q, G_W^T], [G_W, -delta I]]`` and three steps of
@@ -564,9 +596,10 @@ def _kkt_face(Q, p, G, rhs, W: np.ndarray, start: np.ndarray):
     over = G @ xi - rhs > KKT_HOLD * np.maximum(1.0, np.abs(rhs))
     if over.any():  # rows of W count too: dependent rows may not hold exactly on the face
         return None, (over & ~W if (over & ~W).any() else None)
-    if m == 0 or mult.min() >= -1e-9 * max(1.0, float(np.abs(mult).max())):
+    scale = max(1.0, float(np.max(np.abs(xi))))
+    if m == 0 or np.linalg.norm(GW.T @ np.minimum(mult, 0.0)) <= KKT_NEAR * floor * scale:
         return xi, None
-    if np.max(np.abs(xi - start)) <= KKT_NEAR * max(1.0, float(np.max(np.abs(start)))):
+    if np.max(np.abs(xi - start)) <= KKT_NEAR * max(1.0, float(np.max(np.abs(start)))):  # see _kkt_polish
         return xi, None
     return None, None
 
