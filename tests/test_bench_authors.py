@@ -120,7 +120,8 @@ def test_bench_command_writes_records_and_trajectories(fake_authors, tmp_path, c
     assert [r["formulation"] for r in records] == ["paper", "authors"]
     for r in records:
         for key in ("scenario", "variant", "authors_wall_s", "hompc_wall_s", "ratio", "max_position_deviation_m",
-                    "final_state_authors", "final_state_hompc", "machine", "versions", "authors_versions"):  # fmt: skip
+                    "final_state_authors", "final_state_hompc", "machine", "versions", "authors_versions",
+                    "hompc_wall_covers", "authors_wall_covers"):  # fmt: skip
             assert key in r, key
         assert r["scenario"] == "V-A1" and r["ratio"] == pytest.approx(r["authors_wall_s"] / r["hompc_wall_s"])
         H, A = traj[f"hompc_{r['formulation']}__a1-hierarchical"], traj["authors__a1-hierarchical"]
@@ -141,6 +142,22 @@ def test_replay_leaves_out_the_failed_level_and_those_below_for_that_step_only()
     np.testing.assert_array_equal(res.sim.states[0][:3], plain.sim.states[0][:3])
     with pytest.raises(AuthorsBenchError, match="model level"):
         hompc_run("multiple-tasks", {"method": "hierarchical"}, "authors", events=[ReplayCascadeEnds({0: 2})])
+
+
+@pytest.mark.parametrize("scenario", ["conflicting-goals", "multiple-tasks", "coverage-charging", "formation-centroid"])
+def test_closed_loop_only_runs_the_same_loop_without_the_kpis(scenario):
+    """The timed runs (closed_loop_only=True): the same closed loop, nothing computed after it.
+
+    After a warm-up run, as in the benchmark (V-B1's first run in a process differs from the
+    later ones by round-off).
+    """
+    options = {"method": "hierarchical", **{"coverage-charging": {"fleet": "6u", "switch": "fixed"}}.get(scenario, {})}
+    hompc_run(scenario, options, "authors", closed_loop_only=True)
+    full = hompc_run(scenario, options, "authors")
+    loop = hompc_run(scenario, options, "authors", closed_loop_only=True)
+    assert full.kpis and not loop.kpis and not loop.extras and loop.options == full.options
+    for a, b in zip(full.sim.states, loop.sim.states):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_compare_measures_the_largest_position_gap():

@@ -5,13 +5,16 @@ The authors' side runs in a subprocess with **their** interpreter and their chec
 and their packages only) calls their scenario functions, records one run (the plant states
 after every step and which level QPs had no solution), then times ``repeats`` whole runs. The
 hompc side then runs here, in this process, on the initial states their run started from:
-one recorded run (also the warm-up), then ``repeats`` timed runs of the scenario's ``run()``,
-for each hompc formulation (``paper`` and ``authors``, :data:`~hompc.scenarios.base.FORMULATIONS`).
+one recorded run (also the warm-up), then ``repeats`` timed runs of the scenario's ``run()``
+with ``closed_loop_only=True`` (the controller built and the closed loop run; the KPIs the
+scenario computes after the loop are left out, as the authors' functions compute none), for
+each hompc formulation (``paper`` and ``authors``, :data:`~hompc.scenarios.base.FORMULATIONS`).
 The two sides run one after the other, never at the same time.
 
 One record per (case, formulation) with ``scenario``, ``variant``, ``formulation``,
 ``authors_wall_s`` and ``hompc_wall_s`` (medians of the timed runs, whole closed-loop runs
-in process, no plotting), ``ratio`` (authors / hompc), ``max_position_deviation_m`` (largest
+in process, no plotting; ``hompc_wall_covers`` and ``authors_wall_covers`` say what each
+includes), ``ratio`` (authors / hompc), ``max_position_deviation_m`` (largest
 distance between the two robots' positions at the same sample, over the run and the fleet),
 ``final_state_authors``, ``final_state_hompc``, the authors' failed level QPs, the initial
 states, and the machine and package versions of both sides.
@@ -55,6 +58,8 @@ __all__ = [
     "bench_authors",
     "write_trajectories",
     "DRIVER",
+    "HOMPC_WALL_COVERS",
+    "AUTHORS_WALL_COVERS",
 ]
 
 #: The driver script executed by the authors' interpreter.
@@ -226,7 +231,19 @@ class ReplayCascadeEnds(Event):
         return []
 
 
-def hompc_run(scenario: str, options: dict, formulation: str, initial=None, events=()):
+#: What the timed walls of each side include (stored in every record).
+HOMPC_WALL_COVERS = (
+    "the scenario's run() with closed_loop_only=True: parameters, controller, initial states, "
+    "the closed loop (every MPC step, the plant, the events, the logged arrays); not the KPIs "
+    "computed after the loop"
+)
+AUTHORS_WALL_COVERS = (
+    "their scenario function as their scripts call it, visual_method='none': set-up, the closed "
+    "loop with their per-step printing captured in memory, the closing solve-time printout"
+)
+
+
+def hompc_run(scenario: str, options: dict, formulation: str, initial=None, events=(), closed_loop_only=False):
     """One run of a hompc scenario (the module's ``run()``), from ``initial`` states if given."""
     from importlib import import_module
 
@@ -236,7 +253,7 @@ def hompc_run(scenario: str, options: dict, formulation: str, initial=None, even
         "coverage-charging": "coverage_charging",
         "formation-centroid": "formation_centroid",
     }[scenario]
-    kwargs = dict(options, formulation=formulation, events=list(events))
+    kwargs = dict(options, formulation=formulation, events=list(events), closed_loop_only=closed_loop_only)
     if initial is not None and scenario in ("coverage-charging", "formation-centroid"):
         kwargs["initial"] = initial
     return import_module(f"hompc.scenarios.{module}").run(**kwargs)
@@ -348,7 +365,7 @@ def bench_authors(
             walls = []
             for _ in range(repeats):
                 t0 = time.perf_counter()
-                hompc_run(scenario, options, formulation, initial)
+                hompc_run(scenario, options, formulation, initial, closed_loop_only=True)
                 walls.append(time.perf_counter() - t0)
             H = _trajectory(recorded)
             dt = recorded.sim.dt
@@ -367,6 +384,8 @@ def bench_authors(
                 "authors_wall_s": authors_wall,
                 "hompc_wall_s": hompc_wall,
                 "ratio": authors_wall / hompc_wall if authors_wall and hompc_wall else None,
+                "hompc_wall_covers": HOMPC_WALL_COVERS,
+                "authors_wall_covers": AUTHORS_WALL_COVERS,
                 "authors_walls_s": list(a["walls_s"]),
                 "hompc_walls_s": walls,
                 "authors_recording_wall_s": a.get("warmup_wall_s"),

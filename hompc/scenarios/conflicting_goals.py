@@ -138,16 +138,22 @@ def run(
     progress: bool = False,
     formulation: str = "paper",
     events=(),
+    closed_loop_only: bool = False,
     **overrides,
 ) -> ScenarioResult:
     """Run V-A1 in a ``formulation`` (see the module docstring).
 
     ``events`` are extra :class:`~hompc.sim.Event` objects for the closed loop;
     ``overrides`` replace fields of :class:`Parameters` (e.g. ``tie_first_rate=True``).
+    ``closed_loop_only``: build the controller and run the closed loop, nothing after it: the
+    result has no KPIs and no extras (what ``bench authors`` times).
     """
     p = parameters(formulation, kappa, **overrides)
     mpc = build(method, kappa, p)
     sim = simulate(mpc, [np.array(p.start)], p.duration_s, events=list(events), progress=progress)
+    options = {"method": method, "kappa": kappa if method == "weighted" else None, "formulation": formulation}
+    if closed_loop_only:
+        return ScenarioResult("conflicting-goals", options, p, sim, {}, {})
     a = np.array(p.goal_a)
     dist = np.linalg.norm(sim.positions[:, 0] - a, axis=1)
     kpis = {
@@ -155,7 +161,6 @@ def run(
         "position_error_m": float(dist[-1]),
         "final_state": sim.states[0][-1].tolist(),
     }
-    options = {"method": method, "kappa": kappa if method == "weighted" else None, "formulation": formulation}
     extras = {"goals": {"T_a": p.goal_a, "T_b": p.goal_b, "T_c": p.goal_c}}
     if method == "weighted":
         eq = weighted_equilibrium(kappa, p)

@@ -463,6 +463,7 @@ def run(
     formulation: str = "paper",
     initial: list | None = None,
     events=(),
+    closed_loop_only: bool = False,
     **overrides,
 ) -> ScenarioResult:
     """Run V-B1 in a ``formulation`` (see the module docstring).
@@ -472,6 +473,8 @@ def run(
             in the paper's formulation and ``fixed`` in the authors'.
         initial: per robot, the initial state; default :func:`initial_states`.
         events: extra :class:`~hompc.sim.Event` objects, run after the scenario's own.
+        closed_loop_only: build the controller and run the closed loop, nothing after it: the
+            result has no KPIs and no extras (what ``bench authors`` times).
         overrides: fields of :class:`Parameters` (e.g. ``seed=3``, ``threshold=0.25``).
     """
     p = parameters(formulation, **overrides)
@@ -481,9 +484,6 @@ def run(
     start = initial_states(fleet, p) if initial is None else [np.asarray(x, dtype=float) for x in initial]
     cells = CoverageCells(ctl.coverage)
     sim = simulate(ctl.mpc, start, p.duration_s, events=[*ctl.events, *events, cells], progress=progress)
-    cost = coverage_cost_series(sim, p.area, cells.cells)
-    sim.signals["coverage_cost"] = cost
-    kpis = _kpis(sim, ctl, switch, p, cost)
     options = {
         "method": method,
         "kappa": kappa if method == "weighted" else None,
@@ -491,6 +491,11 @@ def run(
         "switch": switch,
         "formulation": formulation,
     }
+    if closed_loop_only:
+        return ScenarioResult("coverage-charging", options, p, sim, {}, {})
+    cost = coverage_cost_series(sim, p.area, cells.cells)
+    sim.signals["coverage_cost"] = cost
+    kpis = _kpis(sim, ctl, switch, p, cost)
     extras = {
         "area": p.area,
         "stations": ctl.stations,

@@ -255,6 +255,7 @@ def run(
     formulation: str = "paper",
     initial: np.ndarray | None = None,
     events=(),
+    closed_loop_only: bool = False,
     **overrides,
 ) -> ScenarioResult:
     """Run V-B2 in a ``formulation`` (see the module docstring).
@@ -262,6 +263,8 @@ def run(
     Args:
         initial: (n_r, 2) initial positions; default :func:`initial_positions`.
         events: extra :class:`~hompc.sim.Event` objects for the closed loop.
+        closed_loop_only: build the controller and run the closed loop, nothing after it: the
+            result has no KPIs and no extras (what ``bench authors`` times).
         overrides: fields of :class:`Parameters` (e.g. ``seed=3``).
     """
     p = parameters(formulation, **overrides)
@@ -274,6 +277,8 @@ def run(
         "kappa": kappa if method == "weighted" else None,
         "formulation": formulation,
     }
+    if closed_loop_only:
+        return ScenarioResult("formation-centroid", options, p, sim, {}, {})
     extras = {
         "obstacles": [(p.obstacle_centre, p.obstacle_radius_m)],
         "formation": formation_distances(p.square_side_m),

@@ -112,16 +112,27 @@ def run(
     progress: bool = False,
     formulation: str = "paper",
     events=(),
+    closed_loop_only: bool = False,
     **overrides,
 ) -> ScenarioResult:
     """Run V-A2 in a ``formulation`` (see the module docstring).
 
     ``events`` are extra :class:`~hompc.sim.Event` objects for the closed loop;
     ``overrides`` replace fields of :class:`Parameters`.
+    ``closed_loop_only``: build the controller and run the closed loop, nothing after it: the
+    result has no KPIs and no extras (what ``bench authors`` times).
     """
     p = parameters(formulation, **overrides)
     mpc = build(method, kappa, sigma, p)
     sim = simulate(mpc, [np.array(p.start)], p.duration_s, events=list(events), progress=progress)
+    options = {
+        "method": method,
+        "kappa": kappa if method == "weighted" else None,
+        "sigma": sigma,
+        "formulation": formulation,
+    }
+    if closed_loop_only:
+        return ScenarioResult("multiple-tasks", options, p, sim, {}, {})
     final = sim.states[0][-1]
     index = {"x": 0, "y": 1, "theta": 2}
     errors = [float(abs(final[index[c]] - v)) for c, v in TASKS]
@@ -129,12 +140,6 @@ def run(
         "final_state": final.tolist(),
         "task_errors": errors,
         "completed": [e <= p.completion_tolerance for e in errors],
-    }
-    options = {
-        "method": method,
-        "kappa": kappa if method == "weighted" else None,
-        "sigma": sigma,
-        "formulation": formulation,
     }
     return ScenarioResult("multiple-tasks", options, p, sim, kpis, {"tasks": TASKS})
 
