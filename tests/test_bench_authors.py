@@ -121,7 +121,7 @@ def test_bench_command_writes_records_and_trajectories(fake_authors, tmp_path, c
     for r in records:
         for key in ("scenario", "variant", "authors_wall_s", "hompc_wall_s", "ratio", "max_position_deviation_m",
                     "final_state_authors", "final_state_hompc", "machine", "versions", "authors_versions",
-                    "hompc_wall_covers", "authors_wall_covers"):  # fmt: skip
+                    "hompc_wall_covers", "authors_wall_covers", "source"):  # fmt: skip
             assert key in r, key
         assert r["scenario"] == "V-A1" and r["ratio"] == pytest.approx(r["authors_wall_s"] / r["hompc_wall_s"])
         H, A = traj[f"hompc_{r['formulation']}__a1-hierarchical"], traj["authors__a1-hierarchical"]

@@ -17,7 +17,8 @@ in process, no plotting; ``hompc_wall_covers`` and ``authors_wall_covers`` say w
 includes), ``ratio`` (authors / hompc), ``max_position_deviation_m`` (largest
 distance between the two robots' positions at the same sample, over the run and the fleet),
 ``final_state_authors``, ``final_state_hompc``, the authors' failed level QPs, the initial
-states, and the machine and package versions of both sides.
+states, the machine and package versions of both sides, and ``source``, the hompc commit measured
+(:func:`~hompc.bench.machine.source_revision`).
 
 Their solver ends the cascade of a step at a level whose QP fails (see the reproduction
 notes); hompc does not, and has no option for it. To show how much of a deviation that
@@ -42,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hompc.bench.machine import THREAD_ENV, _now, machine_info, package_versions
+from hompc.bench.machine import _REVISION, THREAD_ENV, _now, machine_info, package_versions
 from hompc.errors import HompcError
 from hompc.sim import Event
 
@@ -425,6 +426,7 @@ def bench_authors(
         "load_average_at_start": load_start,
         "versions": package_versions(),
         "authors_versions": {**authors_result.get("versions", {}), "python": authors_result.get("python")},
+        "source": _REVISION,
         "measured_at": _now(),
     }
     for rec in records:
