@@ -21,7 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from hompc.backends.quadprog_backend import QuadprogBackend
-from hompc.hqp.held import hold_scale
+from hompc.hqp.held import as_csr, hold_scale
 from hompc.hqp.level_qp import LevelAnswer, _quadprog, full
 from hompc.qp import level_qp_arrays
 
@@ -202,25 +202,22 @@ def _pattern(N, nz: int):
 def _labels(mats, nz: int) -> np.ndarray:
     """Connected components of the coordinates ``z`` that some row of ``mats`` joins, (nz,).
 
-    Each row joins its columns: an edge from its first column to each of its columns. The
-    labels number the components in the order of their lowest coordinate.
+    The graph is bipartite: one node per coordinate, one per row, and an edge from each row to
+    each of its columns. The stacked rows' CSR structure is that graph's adjacency as it is (no
+    sorting). Coordinates come first, so the labels number the components in the order of their
+    lowest coordinate.
     """
     from scipy.sparse.csgraph import connected_components
 
-    heads, tails = [], []
-    for M in mats:
-        if M.shape[0] == 0:
-            continue
-        M = sp.csr_array(M)
-        counts = np.diff(M.indptr)
-        has = counts > 0
-        heads.append(np.repeat(M.indices[M.indptr[:-1][has]], counts[has]))
-        tails.append(M.indices)
-    if not heads or not sum(h.size for h in heads):
+    mats = [as_csr(M) for M in mats if M.shape[0]]
+    if not mats or not sum(M.nnz for M in mats):
         return np.arange(nz)
-    heads, tails = np.concatenate(heads), np.concatenate(tails)
-    graph = sp.csr_array((np.ones(heads.size), (heads, tails)), shape=(nz, nz))
-    return connected_components(graph, directed=False)[1]
+    ends = np.cumsum([M.nnz for M in mats])
+    indptr = np.concatenate([np.zeros(nz + 1, dtype=np.int64)] + [M.indptr[1:] + e - M.nnz for M, e in zip(mats, ends)])
+    indices = np.concatenate([M.indices for M in mats])
+    n = indptr.size - 1
+    graph = sp.csr_array((np.ones(indices.size), indices, indptr), shape=(n, n))
+    return connected_components(graph, directed=False)[1][:nz]
 
 
 class _Parts:
