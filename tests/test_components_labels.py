@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from hompc.hqp.components import _labels
+from hompc.hqp.components import _join, _labels
 
 
 def _union_find(mats, nz):
@@ -45,3 +45,23 @@ def test_labels_equal_a_union_find(seed):
 def test_labels_without_rows_keep_every_coordinate_apart():
     np.testing.assert_array_equal(_labels([sp.csr_array((0, 5))], 5), np.arange(5))
     np.testing.assert_array_equal(_labels([sp.csr_array((3, 5))], 5), np.arange(5))
+
+
+def _random_mats(rng, nz, count):
+    mats = []
+    for _ in range(count):
+        m = int(rng.integers(0, 30))
+        density = float(rng.uniform(0.0, 0.05))
+        mats.append(sp.csr_array(sp.random(m, nz, density=density, random_state=int(rng.integers(1 << 30)))))
+    return mats
+
+
+@pytest.mark.parametrize("seed", range(25))
+def test_joining_a_partition_by_more_rows_equals_labelling_all_rows(seed):
+    """``_join(_labels(first), more)`` is the partition of ``_labels(first + more)`` (numbered apart)."""
+    rng = np.random.default_rng(100 + seed)
+    nz = int(rng.integers(1, 80))
+    first, more = _random_mats(rng, nz, 2), _random_mats(rng, nz, 2)
+    joined, direct = _join(_labels(first, nz), more), _labels(first + more, nz)
+    pairs = set(zip(joined.tolist(), direct.tolist()))
+    assert len(pairs) == len(set(joined.tolist())) == len(set(direct.tolist()))

@@ -55,7 +55,6 @@ def solve_sparse_level(w) -> LevelAnswer:
     opts, A, b, C, d, x, N, h, k = w.opts, w.A, w.b, w.C, w.d, w.x, w.N, w.h, w.k
     M = A if N is None else (A @ N).tocsr()
     res = A @ x - b
-    nz = w.nz
     tol = opts.hold_tolerance
     bound = w.bound_all[:h]
     scale = hold_scale(bound)
@@ -75,7 +74,7 @@ def solve_sparse_level(w) -> LevelAnswer:
             return LevelAnswer(z, tol, "closed form", None, dx, Cx_new, True, scale)
     lv = _SparseLevel(w, M, res, tol, scale)
     if k == 0:
-        lv.add(over, np.zeros(k, dtype=bool), _labels([lv.base, M], nz))
+        lv.add(over, np.zeros(k, dtype=bool), lv.joined())
     lv.work_c |= own_x > d
     keys = lv.warm_start()
     for _ in range(SPARSE_ROUNDS):
@@ -110,6 +109,7 @@ class _SparseLevel:
         self.work_c = np.zeros(w.k, dtype=bool)
         self.memo: dict = {}
         self.solvers: set = set()
+        self._fixed = None  # labels of the coordinates by N and M (see joined)
 
     def round(self):
         """The level QP with the working rows, by components; ``(z, component label of each coordinate)``."""
@@ -128,7 +128,18 @@ class _SparseLevel:
             (rows_c, rows_h),
         )
         self.solvers |= used
-        return z, _labels([self.base, self.M, CN, HN], self.M.shape[1])
+        return z, self.joined(CN, HN)
+
+    def joined(self, *rows):
+        """A component label per coordinate of ``z`` for :meth:`add`: the coordinates that share a
+        variable of ``x``, a row of ``M`` or one of ``rows`` are together.
+
+        The partition by ``N`` and ``M`` is found once per level; each round only joins its parts
+        by the working rows (their columns mapped to those parts).
+        """
+        if self._fixed is None:
+            self._fixed = _labels([self.base, self.M], self.M.shape[1])
+        return _join(self._fixed, rows)
 
     def warm_start(self) -> np.ndarray | None:
         """Seed the working sets with the last call's final working rows (``opts.warm``).
@@ -218,6 +229,17 @@ def _labels(mats, nz: int) -> np.ndarray:
     n = indptr.size - 1
     graph = sp.csr_array((np.ones(indices.size), indices, indptr), shape=(n, n))
     return connected_components(graph, directed=False)[1][:nz]
+
+
+def _join(labels: np.ndarray, rows) -> np.ndarray:
+    """The partition ``labels`` of the coordinates, with the parts that some row of ``rows`` touches joined.
+
+    Labels each part, not each coordinate, by :func:`_labels`: the rows' columns mapped to their
+    parts. The same partition as :func:`_labels` of the rows that gave ``labels`` and ``rows`` together.
+    """
+    parts = int(labels.max()) + 1
+    mapped = [sp.csr_array((R.data, labels[R.indices], R.indptr), shape=(R.shape[0], parts)) for R in map(as_csr, rows)]
+    return _labels(mapped, parts)[labels]
 
 
 class _Parts:
