@@ -372,15 +372,24 @@ def components_closed_form(M, res: np.ndarray, sigma: float, tau: float):
 
 SPARSE_QP_MIN_WORK = 1e7
 """A component's QP with ``n`` variables and ``m`` rows goes to PIQP's sparse solver (with the KKT
-polish) when ``n^2 m`` reaches this, otherwise to quadprog, dense, with all of its rows.
+polish) when ``n^2 m`` reaches this, or ``SPARSE_QP_ROW_HEAVY_WORK`` if it has more than
+``SPARSE_QP_ROW_HEAVY`` rows per variable; otherwise to quadprog, dense, with all of its rows.
 
-``n^2 m`` models the cost of quadprog's dual active set (about 2-4 ns per unit here). Measured on
-the crowded steps of the 40-robot omni swap and the 50-robot mixed swap (captured component
-QPs, CPU time of both solvers on each): 100 variables and 440 rows, 9 ms by quadprog and 2.7 ms by
-PIQP; 190 and 810, 59 ms against 6 ms; 240 and 1,070, 220 ms against 8 ms; but the mixed fleet's
-goal levels (100-175 variables, 40-250 rows) take 0.5-6 ms by quadprog and 2-45 ms by PIQP, whose
-degenerate active rows with tiny multipliers defeat the KKT polish. quadprog is exact where it runs.
+``n^2 m`` models the cost of quadprog's dual active set (about 1.7 ns per unit here). Measured on
+the crowded steps of the 20- and 40-robot omni swaps and the 50-robot mixed swap (captured
+component QPs, CPU time of both solvers on each): quadprog takes 1 ms on 54 variables and 211 rows
+(PIQP 2-3 ms), 12 ms on 120 and 480 (PIQP 4 ms), 59 ms on 190 and 810 (PIQP 6 ms) and 220 ms on 240
+and 1,070 (PIQP 8 ms). Those are the omni jams: many rows per variable, and the KKT polish
+succeeds. The mixed fleet's goal levels have 100-175 variables and 40-250 rows, about half of
+them active with tiny multipliers (degenerate). The KKT polish fails there, and PIQP and its
+fallback take 2-45 ms where quadprog takes 0.5-6 ms. quadprog is exact where it runs.
 """
+
+SPARSE_QP_ROW_HEAVY = 3
+"""Rows per variable above which a component QP counts as row-heavy (see ``SPARSE_QP_MIN_WORK``)."""
+
+SPARSE_QP_ROW_HEAVY_WORK = 2e6
+"""``n^2 m`` from which a row-heavy component QP goes to PIQP (see ``SPARSE_QP_MIN_WORK``)."""
 
 SPARSE_QP_EPS = 1e-9
 """Absolute tolerance of PIQP on a large component (enough to name its active rows; see :func:`_piqp_polished`)."""
@@ -392,9 +401,10 @@ def solve_components(i, M, res, CN, gap, HN, held_gap, opts, memo=None, ids=None
     ``min 1/2 ||M z + res||^2 + sigma/2 ||z||^2 + 1/2 ||mu||^2`` s.t. ``CN z - mu <= gap``,
     ``mu >= 0``, ``HN z <= held_gap``. Coordinates that no row couples are separate QPs. Each
     is eqs. (9)-(12) by :func:`hompc.qp.level_qp_arrays`: a component dense, by quadprog with
-    all of its rows, unless it is large (``n^2 m >= SPARSE_QP_MIN_WORK`` for ``n`` variables and
-    ``m`` rows: many robots in a jam); a large one sparse, by PIQP's sparse interior point, made
-    exact by ``_piqp_polished``. If
+    all of its rows, unless it is large (``n^2 m`` for ``n`` variables and ``m`` rows at least
+    ``SPARSE_QP_MIN_WORK``, or ``SPARSE_QP_ROW_HEAVY_WORK`` with many rows per variable: many
+    robots in a jam); a large one sparse, by PIQP's sparse interior point, made exact by
+    ``_piqp_polished``. If
     the solvers refuse, the full QP of that component goes through the backend with the retry
     ladder (:func:`hompc.hqp.level_qp.full`).
 
@@ -412,7 +422,9 @@ def solve_components(i, M, res, CN, gap, HN, held_gap, opts, memo=None, ids=None
     own = _per_component(labels, sizes.size, CN)
     variables = sizes + own  # z and the slacks mu of the component's own rows
     rows = 2 * own + _per_component(labels, sizes.size, HN)  # CN z - mu <= gap, mu >= 0, held rows
-    large = variables.astype(float) ** 2 * rows >= SPARSE_QP_MIN_WORK
+    work = variables.astype(float) ** 2 * rows
+    heavy = rows > SPARSE_QP_ROW_HEAVY * variables
+    large = work >= np.where(heavy, SPARSE_QP_ROW_HEAVY_WORK, SPARSE_QP_MIN_WORK)
     for c in np.flatnonzero(moving & large):
         cols = np.flatnonzero(labels == c)
         _solve_big(i, M, res, CN, gap, HN, held_gap, opts, cols, z, used, memo, ids)
@@ -441,7 +453,7 @@ def _moving(labels: np.ndarray, K: int, pairs) -> np.ndarray:
 
 def _per_component(labels: np.ndarray, K: int, X) -> np.ndarray:
     """(K,) how many rows of ``X`` lie in each component (every row lies inside one: ``labels`` come from them)."""
-    X = sp.csr_array(X)
+    X = as_csr(X)
     starts = X.indptr[:-1][np.diff(X.indptr) > 0]
     return np.bincount(labels[X.indices[starts]], minlength=K)
 
@@ -555,8 +567,8 @@ def _kkt_polish(Q, p, G, rhs, xi: np.ndarray, lam: np.ndarray, floor: float) -> 
     The answer ``x`` is returned only if every row holds on it (``KKT_HOLD``, relative) and
     either of:
 
-    * the KKT solve's own multipliers bound its distance to the optimum. ``x`` is exactly
-      the optimum of the QP whose linear term is ``p + G_W^T nu``, ``nu`` the negative part of
+    * the KKT solve's own multipliers bound its distance to the optimum. ``x`` is (to the
+      solve's round-off) the optimum of the QP whose linear term is ``p + G_W^T nu``, ``nu`` the negative part of
       the multipliers (the positive part is then a valid set of them), and the optimum of a
       QP whose ``Q`` has every eigenvalue ``>= floor`` moves by at most ``||dp|| / floor`` when
       ``p`` moves by ``dp``. So ``||G_W^T nu|| <= KKT_NEAR floor max(1, |x|)`` keeps ``x``
