@@ -579,7 +579,7 @@ def _kkt_polish(Q, p, G, rhs, xi: np.ndarray, lam: np.ndarray, floor: float) -> 
       the solve's own ones of mixed sign) it lies within ``KKT_NEAR`` (relative) of PIQP's
       answer. This is not a proof: PIQP stops at ``SPARSE_QP_EPS`` on its residuals, not on
       ``x``. It is what the omni jams need (250 rows active on 240 variables), measured
-      against quadprog on their captured QPs: within 2e-8 on all of them.
+      against quadprog on their captured QPs: within 5e-8 (relative) on all 76 of those taken.
     """
     slack = rhs - G @ xi
     top = max(1.0, float(lam.max()))
