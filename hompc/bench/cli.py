@@ -1,4 +1,4 @@
-"""The command line: ``python -m hompc bench table2|rtf|solvers|authors`` and ``python -m hompc.bench``,
+"""The command line: ``python -m hompc bench table2|rtf|solvers|authors|versus`` and ``python -m hompc.bench``,
 including the internal ``_case JSON`` entry that a fresh process of :func:`~hompc.bench.runner.run_case` runs."""
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ def _write_json(records, path: str | None) -> None:
 
 
 def _add_commands(p: argparse.ArgumentParser) -> None:
-    """Give the parser of ``bench`` its sub-commands ``table2``, ``rtf``, ``solvers`` and ``authors``."""
+    """Give the parser of ``bench`` its sub-commands ``table2``, ``rtf``, ``solvers``, ``authors`` and ``versus``."""
     bsub = p.add_subparsers(dest="bench", required=True)
 
     def common(q) -> None:
@@ -111,12 +111,21 @@ def _add_commands(p: argparse.ArgumentParser) -> None:
     q.add_argument("--cases", nargs="+", help="authors' cases (default all: a1-*, a2-*, b1-6u-fixed, b2-...)")
     q.add_argument("--json", metavar="OUT", help="write the records to this JSON file")
     q.add_argument("--npz", metavar="OUT", help="trajectories (default: beside --json, *_trajectories.npz)")
+    q = bsub.add_parser(
+        "versus", help="circle swap: this checkout beside another commit, both at once (CPU ms per MPC step)"
+    )
+    q.add_argument("--against", required=True, metavar="REV", help="the git revision to compare with (e.g. HEAD~3)")
+    q.add_argument("--robots", type=int, nargs="+", default=[20, 40], help="fleet sizes (default 20 40)")
+    q.add_argument("--fleet", choices=SWAP_FLEETS, nargs="+", default=["omni"], help="fleets (default omni)")
+    q.add_argument("--steps", type=int, default=0, help="MPC steps per run (default 0: the whole run)")
+    q.add_argument("--json", metavar="OUT", help="write the records to this JSON file")
     p.set_defaults(func=run_command)
 
 
 def add_parser(sub) -> None:
-    """Add the ``bench`` command (with ``table2``, ``rtf``, ``solvers``, ``authors``) to an argparse sub-parser set."""
-    _add_commands(sub.add_parser("bench", help="benchmarks of Section VI: table2, rtf (Fig. 7), solvers, authors"))
+    """Add the ``bench`` command (table2, rtf, solvers, authors, versus) to an argparse sub-parser set."""
+    help_text = "benchmarks of Section VI: table2, rtf (Fig. 7), solvers, authors; versus (another commit)"
+    _add_commands(sub.add_parser("bench", help=help_text))
 
 
 def run_command(args) -> int:
@@ -135,6 +144,15 @@ def run_command(args) -> int:
         )
         if npz:
             print(f"wrote {write_trajectories(trajectories, npz)}")
+    elif args.bench == "versus":
+        from hompc.bench.versus import bench_versus, format_versus
+        from hompc.errors import HompcError
+
+        try:
+            records = bench_versus(args.against, [(n, f) for f in args.fleet for n in _robots(args.robots)], args.steps)
+        except HompcError as err:
+            raise SystemExit(str(err)) from None
+        text = format_versus(records)
     elif args.bench == "rtf" and args.scenario == "circle-swap":
         return _run_swap(args, t0)
     elif args.bench == "rtf":
