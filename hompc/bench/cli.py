@@ -118,6 +118,7 @@ def _add_commands(p: argparse.ArgumentParser) -> None:
     q.add_argument("--robots", type=int, nargs="+", default=[20, 40], help="fleet sizes (default 20 40)")
     q.add_argument("--fleet", choices=SWAP_FLEETS, nargs="+", default=["omni"], help="fleets (default omni)")
     q.add_argument("--steps", type=int, default=0, help="MPC steps per run (default 0: the whole run)")
+    q.add_argument("--repeats", type=int, default=1, help="runs per case, the sides swapping cores (default 1)")
     q.add_argument("--json", metavar="OUT", help="write the records to this JSON file")
     p.set_defaults(func=run_command)
 
@@ -149,7 +150,8 @@ def run_command(args) -> int:
         from hompc.errors import HompcError
 
         try:
-            records = bench_versus(args.against, [(n, f) for f in args.fleet for n in _robots(args.robots)], args.steps)
+            cases = [(n, f) for f in args.fleet for n in _robots(args.robots)]
+            records = bench_versus(args.against, cases, args.steps, args.repeats)
         except HompcError as err:
             raise SystemExit(str(err)) from None
         text = format_versus(records)

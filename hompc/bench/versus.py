@@ -10,15 +10,18 @@ plain loop of ``mpc.step`` and ``plant_step``, no events) and times every ``mpc.
 time (``time.process_time``), with ``OPENBLAS_NUM_THREADS=1``. ``REV`` must have the same
 scenario API (``Parameters``, ``build``, ``initial_states`` and :func:`hompc.sim.plant_step`).
 
-One record per case: ``n_r``, ``fleet``, ``steps``, ``against_rev`` and ``against_commit``, and
-per side (``this``, ``against``) the median, p95 and max CPU ms per step and the file its
-``hompc`` was imported from.
+One record per case: ``n_r``, ``fleet``, ``steps``, ``repeats``, ``pinned``, ``against_rev`` and
+``against_commit``, and per side (``this``, ``against``) the median, p95 and max CPU ms per step
+(medians over the repeats, each repeat under ``runs``) and the file its ``hompc`` was imported
+from. Run with the same commit on both sides, this machine showed p95 ratios of 0.85 and 1.04:
+differences within about 15% are noise.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -58,9 +61,11 @@ def _git(root: Path, *args: str) -> str:
     return out.stdout.strip()
 
 
-def _side(tree: Path, n: int, fleet: str, steps: int) -> subprocess.Popen:
+def _side(tree: Path, n: int, fleet: str, steps: int, core: int | None = None) -> subprocess.Popen:
     env = dict(os.environ, PYTHONPATH=str(tree), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
     cmd = [sys.executable, "-c", DRIVER, str(n), fleet, str(steps)]
+    if core is not None:
+        cmd = ["taskset", "-c", str(core), *cmd]
     return subprocess.Popen(cmd, env=env, cwd=str(tree), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -80,8 +85,16 @@ def _summary(proc: subprocess.Popen, tree: Path, label: str) -> dict:
     }
 
 
-def bench_versus(against: str, cases, steps: int = 0) -> list[dict]:
-    """Run every ``(n_r, fleet)`` of ``cases`` on both sides at once; the records (see the module docstring)."""
+def bench_versus(against: str, cases, steps: int = 0, repeats: int = 1) -> list[dict]:
+    """Run every ``(n_r, fleet)`` of ``cases`` on both sides at once, ``repeats`` times; the records.
+
+    With ``taskset`` and two cores or more, each side is pinned to a core, and the sides swap
+    cores from one repeat to the next (the cores of a shared machine need not be equally fast).
+    Each statistic of a side is the median over the repeats (see the module docstring).
+    """
+    if repeats < 1:
+        raise HompcError(f"bench versus: repeats must be >= 1, got {repeats}")
+    pin = shutil.which("taskset") is not None and (os.cpu_count() or 1) >= 2
     root = Path(__file__).resolve().parents[2]
     top = Path(_git(root, "rev-parse", "--show-toplevel"))
     commit = _git(top, "rev-parse", "--verify", f"{against}^{{commit}}")
@@ -91,11 +104,21 @@ def bench_versus(against: str, cases, steps: int = 0) -> list[dict]:
         _git(top, "worktree", "add", "--detach", str(tree), commit)
         try:
             for n, fleet in cases:
-                procs = {"this": (_side(top, n, fleet, steps), top), "against": (_side(tree, n, fleet, steps), tree)}
-                rec = {"n_r": int(n), "fleet": fleet, "steps": int(steps)}
+                runs: dict = {"this": [], "against": []}
+                for r in range(repeats):
+                    cores = ((0, 1) if r % 2 == 0 else (1, 0)) if pin else (None, None)
+                    procs = {
+                        "this": (_side(top, n, fleet, steps, cores[0]), top),
+                        "against": (_side(tree, n, fleet, steps, cores[1]), tree),
+                    }
+                    for label, (proc, where) in procs.items():
+                        runs[label].append(_summary(proc, where, label))
+                rec = {"n_r": int(n), "fleet": fleet, "steps": int(steps), "repeats": repeats, "pinned": pin}
                 rec.update(against_rev=against, against_commit=commit)
-                for label, (proc, where) in procs.items():
-                    rec[label] = _summary(proc, where, label)
+                for label, sides in runs.items():
+                    rec[label] = {k: float(np.median([s[k] for s in sides])) for k in ("median_ms", "p95_ms", "max_ms")}
+                    rec[label]["hompc_file"] = sides[0]["hompc_file"]
+                    rec[label]["runs"] = sides
                 records.append(rec)
         finally:
             _git(top, "worktree", "remove", "--force", str(tree))
