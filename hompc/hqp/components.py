@@ -380,8 +380,8 @@ the crowded steps of the 20- and 40-robot omni swaps and the 50-robot mixed swap
 component QPs, CPU time of both solvers on each): quadprog takes 1 ms on 54 variables and 211 rows
 (PIQP 2-3 ms), 12 ms on 120 and 480 (PIQP 4 ms), 59 ms on 190 and 810 (PIQP 6 ms) and 220 ms on 240
 and 1,070 (PIQP 8 ms). Those are the omni jams: many rows per variable, and the KKT polish
-succeeds. The mixed fleet's goal levels have 100-175 variables and 40-250 rows, about half of
-them active with tiny multipliers (degenerate). The KKT polish fails there, and PIQP and its
+succeeds. The mixed fleet's goal levels have 100-175 variables and 40-250 rows, a quarter to a
+third of them active, many with tiny multipliers (degenerate). The KKT polish fails there, and PIQP and its
 fallback take 2-45 ms where quadprog takes 0.5-6 ms. quadprog is exact where it runs.
 """
 
