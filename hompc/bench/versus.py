@@ -69,8 +69,7 @@ def _side(tree: Path, n: int, fleet: str, steps: int, core: int | None = None) -
     return subprocess.Popen(cmd, env=env, cwd=str(tree), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _summary(proc: subprocess.Popen, tree: Path, label: str) -> dict:
-    out, err = proc.communicate()
+def _summary(proc: subprocess.Popen, out: str, err: str, tree: Path, label: str) -> dict:
     if proc.returncode != 0:
         raise HompcError(f"bench versus: the {label} side ({tree}) failed:\n{err.strip()[-2000:]}")
     result = json.loads(out.strip().splitlines()[-1])
@@ -111,8 +110,9 @@ def bench_versus(against: str, cases, steps: int = 0, repeats: int = 1) -> list[
                         "this": (_side(top, n, fleet, steps, cores[0]), top),
                         "against": (_side(tree, n, fleet, steps, cores[1]), tree),
                     }
+                    outputs = {label: proc.communicate() for label, (proc, _) in procs.items()}  # both end first
                     for label, (proc, where) in procs.items():
-                        runs[label].append(_summary(proc, where, label))
+                        runs[label].append(_summary(proc, *outputs[label], where, label))
                 rec = {"n_r": int(n), "fleet": fleet, "steps": int(steps), "repeats": repeats, "pinned": pin}
                 rec.update(against_rev=against, against_commit=commit)
                 for label, sides in runs.items():
