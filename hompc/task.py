@@ -232,25 +232,15 @@ class Task:
         canonical ``csr_array`` is converted); all four are made read-only.
         """
         task = object.__new__(cls)
-        ndarray = np.ndarray
-        if type(A) is ndarray:
-            A.flags.writeable = False
-        else:
-            A = _freeze(A)
-        if type(b) is ndarray:
-            b.flags.writeable = False
-        else:
-            b = _freeze(b)
-        if type(C) is ndarray:
-            C.flags.writeable = False
-        else:
-            C = _freeze(C)
-        if type(d) is ndarray:
-            d.flags.writeable = False
-        else:
-            d = _freeze(d)
-        # frozen dataclass: fill the instance dict directly
-        task.__dict__.update(A=A, b=b, C=C, d=d, name=name, n=A.shape[1])
+        values = task.__dict__  # frozen dataclass: fill the instance dict directly
+        for key, value in (("A", A), ("b", b), ("C", C), ("d", d)):
+            if type(value) is np.ndarray:
+                value.flags.writeable = False
+            else:
+                value = _freeze(value)
+            values[key] = value
+        values["name"] = name
+        values["n"] = values["A"].shape[1]
         return task
 
     @classmethod
