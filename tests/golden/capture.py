@@ -9,12 +9,31 @@ for sparse rows), the solver options of each case, and what :func:`hompc.solve_h
 returned (``x`` and every field of every :class:`~hompc.LevelReport`). ``test_golden.py``
 solves the same hierarchies again and requires the same answers (bit for bit, or to 1e-12).
 The set was captured at commit 2c82798, before the solver was rebuilt as :mod:`hompc.hqp`'s
-package of named steps (issue 13).
+package of named steps (issue 13), on an "Intel(R) Xeon(R) Processor" machine (the CPU every
+benchmark record of those sessions names; its BLAS kernel was not recorded).
+
+**One reference per kind of machine.** The last bits of an answer depend on the CPU: OpenBLAS
+picks its kernels by CPU, and numpy its SIMD loops, so sums are taken in another order. On an
+AMD EPYC machine (OpenBLAS "Haswell" kernels, no AVX-512), 1,569 of the 4,240 arrays came out
+bit-identical to the Intel capture; the rest differ by up to 8e-8 relative (ill-conditioned random
+hierarchies, where ``sigma = 1e-6`` magnifies round-off), and 18 levels flipped between "closed
+form" and "quadprog" (a held row within round-off of its margin). Counts matched everywhere. So
+a machine can get its own reference, solved from the same hierarchies::
+
+    OPENBLAS_NUM_THREADS=1 .venv/bin/python tests/golden/capture.py --this-machine
+
+writes ``tests/golden/answers-<key>.npz`` with this machine's answers and :func:`machine`.
+``test_golden.py`` compares strictly with the reference of the machine it runs on, and across
+machines (to ``CROSS_MACHINE_RTOL``) where it has none.
 """
 
 from __future__ import annotations
 
+import ctypes
+import glob
+import hashlib
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -35,6 +54,14 @@ FLOAT_FIELDS = (
 )
 INT_FIELDS = ("rank", "nullspace_dim", "held_rows", "dropped_rows", "n_eq", "n_ineq")
 TEXT_FIELDS = ("name", "solver")
+
+#: The CPU of the machine the set in ``hierarchies.npz`` was captured on (see the module docstring).
+CAPTURE_CPU = "Intel(R) Xeon(R) Processor"
+
+#: Where a machine has no reference of its own: numbers to this (relative to ``max(1, |value|)``),
+#: counts exactly, solver names free. Eight times the largest difference measured between two CPUs
+#: (8.1e-8, see the module docstring) and the project's tolerance for "the same optimum".
+CROSS_MACHINE_RTOL = 1e-6
 
 #: Solver settings of the cases: every hierarchy with the defaults; random ones also without
 #: shortcuts and without the block split (the reference paths).
@@ -141,6 +168,111 @@ def load_cases(path: Path = OUT):
     return meta, cases, arrays
 
 
+def machine() -> dict:
+    """What decides the last bits of an answer here: the CPU, OpenBLAS's kernels, numpy's SIMD."""
+    cpu = "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import numpy
+    import scipy
+
+    kernels = []
+    for pkg in (numpy, scipy):
+        for lib in sorted(glob.glob(os.path.dirname(pkg.__file__) + ".libs/libscipy_openblas*.so")):
+            for symbol in ("scipy_openblas_get_corename64_", "scipy_openblas_get_corename"):
+                fn = getattr(ctypes.CDLL(lib), symbol, None)
+                if fn is not None:
+                    fn.restype = ctypes.c_char_p
+                    kernels.append(fn().decode())
+                    break
+    from numpy._core._multiarray_umath import __cpu_features__
+
+    simd = [f for f in ("AVX512_SKX", "AVX512F", "AVX2", "FMA3", "AVX") if __cpu_features__.get(f)]
+    return {"cpu": cpu, "blas_kernels": sorted(set(kernels)), "simd": simd}
+
+
+def machine_key(m: dict) -> str:
+    """A short name of :func:`machine`'s answer, for the reference file."""
+    return hashlib.sha256(json.dumps(m, sort_keys=True).encode()).hexdigest()[:10]
+
+
+def references() -> list[dict]:
+    """The stored references: ``{"machine", "label", "answers" (meta per case), "arrays"}``.
+
+    The first is the set in ``hierarchies.npz`` (its machine: only ``CAPTURE_CPU`` is known); the
+    others are the ``answers-*.npz`` files of :func:`capture_this_machine`.
+    """
+    meta, _, arrays = load_cases()
+    refs = [
+        {
+            "machine": {"cpu": CAPTURE_CPU},
+            "label": f"the capture at {meta['captured_at']} ({CAPTURE_CPU})",
+            "answers": {c["index"]: c["answers"] for c in meta["hierarchies"]},
+            "arrays": arrays,
+        }
+    ]
+    for path in sorted(HERE.glob("answers-*.npz")):
+        stored = np.load(path, allow_pickle=False)
+        info = json.loads(str(stored["meta"]))
+        refs.append(
+            {
+                "machine": info["machine"],
+                "label": f"{path.name} (captured at {info['captured_at']}, {info['machine']['cpu']})",
+                "answers": {int(k): v for k, v in info["answers"].items()},
+                "arrays": stored,
+            }
+        )
+    return refs
+
+
+def reference_for(here: dict, refs: list[dict]) -> dict | None:
+    """The reference captured on this kind of machine: the same :func:`machine`, or for the first
+    set (whose kernels were not recorded) the same CPU when no file matches. ``None`` if none."""
+    for ref in refs[1:]:
+        if ref["machine"] == here:
+            return ref
+    return refs[0] if here["cpu"] == refs[0]["machine"]["cpu"] else None
+
+
+def _solve_all(cases) -> tuple[dict, dict]:
+    """Every case and variant solved here: ``(meta answers per case, arrays)``."""
+    from hompc import solve_hierarchical
+
+    answers, arrays = {}, {}
+    for c, tasks in cases:
+        i = c["index"]
+        answers[i] = {}
+        for v in c["answers"]:
+            fresh_caches()
+            for f, value in answer(solve_hierarchical(tasks, **VARIANTS[v])).items():
+                if f in TEXT_FIELDS or f == "blocks":
+                    answers[i].setdefault(v, {})[f] = value
+                else:
+                    arrays[f"h{i}.{v}.{f}"] = value
+            answers[i].setdefault(v, {})
+    return answers, arrays
+
+
+def capture_this_machine() -> Path:
+    """Solve the stored hierarchies here and write this machine's reference ``answers-<key>.npz``."""
+    import subprocess
+
+    _, cases, _ = load_cases()
+    answers, arrays = _solve_all(cases)
+    here = machine()
+    rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    arrays["meta"] = np.asarray(json.dumps({"machine": here, "captured_at": rev, "answers": answers}))
+    path = HERE / f"answers-{machine_key(here)}.npz"
+    np.savez_compressed(path, **arrays)
+    print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB) for {here}")
+    return path
+
+
 def fresh_caches() -> None:
     """Forget what earlier solves left behind (the last block split, first-level factors).
 
@@ -168,6 +300,9 @@ def answer(sol) -> dict:
 
 
 def main() -> int:
+    if sys.argv[1:] == ["--this-machine"]:
+        capture_this_machine()
+        return 0
     from hompc import solve_hierarchical
 
     arrays: dict = {}
