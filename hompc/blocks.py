@@ -113,13 +113,15 @@ def find_blocks(tasks: list[Task], *, min_columns: int = 0) -> Blocks | None:
                 if blocks is not None:
                     return blocks
     mats = _entries(tasks)
-    K, structure = _structure(tasks, mats, n)
+    split = _Split(mats, n)
+    K = split.K
     if K == 1:
         if not any_sparse:
-            _remember(key, (_connected, structure))
+            _remember(key, (_connected, split.witness))
         return None
+    structure = split.groups()
     if any_sparse:
-        return _gather_sparse(tasks, mats, K, structure, n)
+        return _gather_sparse(tasks, mats, split, structure)
     gathers = _dense_gathers(structure, n)
     _remember(key, (K, structure, gathers))
     return _gather_dense(tasks, K, structure, gathers)
@@ -147,68 +149,111 @@ def _entries(tasks):
     for t in tasks:
         for M in (t.A, t.C):
             if sp.issparse(M):
-                coo = M.tocsr().tocoo()
-                mats.append((M.shape[0], coo.row.astype(np.int64), coo.col.astype(np.int64), coo.data))
+                M = M.tocsr()  # its entries row by row, as tocoo() lists them
+                rows = np.repeat(np.arange(M.shape[0]), np.diff(M.indptr))
+                mats.append((M.shape[0], rows, M.indices.astype(np.int64), M.data))
             else:
                 r, c = np.nonzero(M)
                 mats.append((M.shape[0], r, c, M[r, c]))
     return mats
 
 
-def _structure(tasks, mats, n):
-    """Components of the row-column graph and, per group of equal shape, columns and rows.
+class _Split:
+    """The components of the row-column graph of ``mats``, and where each row and column goes.
 
-    Returns ``(K, groups)``, each group ``(cols (B, nb), [rows (B, m_q) per matrix q])``: the
-    block's columns and, per matrix, the indices of its rows, where matrix ``q`` is ``A``
-    (even) or ``C`` (odd) of level ``q // 2``. When ``K == 1``, ``groups`` is instead the
-    entries of a spanning tree, which prove the graph connected (:func:`_connected`).
+    Components are numbered in the order of their first column. Blocks of the same shape
+    (columns, and rows per matrix) form a group; groups come in the order of their first block,
+    and a group's blocks in increasing order. Per component: its ``group`` and its ``member``
+    index in that group. Per column: its ``comp`` and its ``local`` index in its block. Per
+    matrix ``q`` and row: its component ``row_comp[q]`` (0 for a row without entries) and its
+    index ``row_local[q]`` among that component's rows of ``q``. When ``K == 1`` only
+    ``witness`` is set: the entries of a spanning tree (:func:`_spanning_entries`).
+
+    Every step is one vectorised pass per matrix, whatever the number of groups: the blocks of
+    all groups are cut out of one buffer per matrix (:meth:`groups`, :meth:`blocks`).
     """
-    offsets = np.cumsum([0] + [m[0] for m in mats])
-    n_rows = int(offsets[-1])
-    r = np.concatenate([m[1] + off for m, off in zip(mats, offsets[:-1])])
-    c = np.concatenate([m[2] for m in mats])
-    graph = sp.csr_array((np.ones(r.size), (r, n_rows + c)), shape=(n_rows + n, n_rows + n))
-    _, raw = connected_components(graph, directed=False)
-    col_raw = raw[n_rows:]
-    # consecutive labels in order of the first column of each component
-    _, first_idx, col_label = np.unique(col_raw, return_index=True, return_inverse=True)
-    order = np.argsort(first_idx)
-    relabel = np.empty_like(order)
-    relabel[order] = np.arange(order.size)
-    col_label = relabel[col_label.reshape(-1)]
-    K = order.size
-    if K == 1:
-        return 1, _spanning_entries(graph, mats, offsets, n_rows, n)
-    comp_of_raw = np.full(raw.max() + 1, 0, dtype=np.int64)
-    comp_of_raw[col_raw] = col_label  # rows without entries keep component 0
-    n_cols = np.bincount(col_label, minlength=K)
-    row_comp, counts = [], np.zeros((K, len(mats)), dtype=np.int64)
-    for q, (m, *_rest) in enumerate(mats):
-        rc = comp_of_raw[raw[offsets[q] : offsets[q] + m]]
-        row_comp.append(rc)
-        counts[:, q] = np.bincount(rc, minlength=K)
-    signature = np.concatenate([n_cols[:, None], counts], axis=1)
-    _, sig_first, sig_of = np.unique(signature, axis=0, return_index=True, return_inverse=True)
-    sig_of = sig_of.reshape(-1)
-    cols_sorted = np.argsort(col_label, kind="stable")
-    col_first = np.concatenate([[0], np.cumsum(n_cols)[:-1]])
-    row_local = [_rank_within(rc, K) for rc in row_comp]
-    groups = []
-    for g in np.argsort(sig_first):
-        members = np.flatnonzero(sig_of == g)
-        B, nb = members.size, int(n_cols[members[0]])
-        member_of = np.full(K, -1, dtype=np.int64)
-        member_of[members] = np.arange(B)
-        cols = cols_sorted[col_first[members][:, None] + np.arange(nb)[None]]
+
+    def __init__(self, mats, n: int) -> None:
+        offsets = np.cumsum([0] + [m[0] for m in mats])
+        n_rows = int(offsets[-1])
+        r = np.concatenate([m[1] + off for m, off in zip(mats, offsets[:-1])])
+        c = np.concatenate([m[2] for m in mats])
+        # the bipartite row-column graph: an edge from each row node to each column of its entries
+        # (the entries come row by row, so the row indices are sorted and give the CSR structure)
+        indptr = np.zeros(n_rows + n + 1, dtype=np.int64)
+        np.cumsum(np.bincount(r, minlength=n_rows), out=indptr[1 : n_rows + 1])
+        indptr[n_rows + 1 :] = r.size
+        graph = sp.csr_array((np.ones(r.size), n_rows + c, indptr), shape=(n_rows + n, n_rows + n))
+        _, raw = connected_components(graph, directed=False)
+        col_raw = raw[n_rows:]
+        # consecutive labels in order of the first column of each component
+        _, first_idx, comp = np.unique(col_raw, return_index=True, return_inverse=True)
+        order = np.argsort(first_idx)
+        relabel = np.empty_like(order)
+        relabel[order] = np.arange(order.size)
+        self.comp = relabel[comp.reshape(-1)]
+        self.K = K = order.size
+        self.witness = None
+        if K == 1:
+            self.witness = _spanning_entries(graph, mats, offsets, n_rows, n)
+            return
+        comp_of_raw = np.zeros(raw.max() + 1, dtype=np.int64)
+        comp_of_raw[col_raw] = self.comp  # rows without entries keep component 0
+        n_cols = np.bincount(self.comp, minlength=K)
+        self.row_comp = [comp_of_raw[raw[offsets[q] : offsets[q] + m[0]]] for q, m in enumerate(mats)]
+        # every matrix's rows ranked within their components at once: label q K + component
+        heights = [rc.size for rc in self.row_comp]
+        stacked = np.concatenate([rc + q * K for q, rc in enumerate(self.row_comp)])
+        self.row_local = np.split(_rank_within(stacked, K * len(mats)), np.cumsum(heights)[:-1])
+        counts = np.bincount(stacked, minlength=K * len(mats)).reshape(len(mats), K).T
+        signature = np.concatenate([n_cols[:, None], counts], axis=1)
+        _, sig_first, sig_of = np.unique(signature, axis=0, return_index=True, return_inverse=True)
+        by_first = np.argsort(sig_first)
+        rank = np.empty_like(by_first)
+        rank[by_first] = np.arange(by_first.size)
+        self.group = rank[sig_of.reshape(-1)]
+        self.member = _rank_within(self.group, by_first.size)
+        first = sig_first[by_first]
+        self.size = np.bincount(self.group, minlength=by_first.size)  # blocks per group
+        self.nb = n_cols[first]  # columns per block
+        self.height = counts[first]  # (G, matrices): rows per block
+        cols_sorted = np.argsort(self.comp, kind="stable")
+        col_first = np.concatenate([[0], np.cumsum(n_cols)[:-1]])
+        self.local = np.empty(n, dtype=np.int64)
+        self.local[cols_sorted] = np.arange(n) - col_first[self.comp[cols_sorted]]
+        members = np.argsort(self.group, kind="stable")
+        ends = np.cumsum(self.size)
+        self.cols = [
+            cols_sorted[col_first[members[e - B : e]][:, None] + np.arange(nb)[None]]
+            for e, B, nb in zip(ends.tolist(), self.size.tolist(), self.nb.tolist())
+        ]
+
+    def groups(self) -> list[tuple[np.ndarray, list[np.ndarray]]]:
+        """``[(cols (B, nb), [rows (B, m_q) per matrix q])]``, one item per group."""
+        G = self.size.size
         rows = []
-        for q, rc in enumerate(row_comp):
-            idx = np.zeros((B, int(counts[members[0], q])), dtype=np.int64)
-            mem_row = member_of[rc]
-            sel = np.flatnonzero(mem_row >= 0)
-            idx[mem_row[sel], row_local[q][sel]] = sel
-            rows.append(idx)
-        groups.append((cols, rows))
-    return K, groups
+        for q, rc in enumerate(self.row_comp):
+            height = self.height[:, q]
+            starts = np.concatenate([[0], np.cumsum(self.size * height)])
+            buf = np.empty(int(starts[-1]), dtype=np.int64)
+            g = self.group[rc]
+            buf[starts[g] + self.member[rc] * height[g] + self.row_local[q]] = np.arange(rc.size)
+            rows.append([buf[starts[j] : starts[j + 1]].reshape(self.size[j], height[j]) for j in range(G)])
+        return [(self.cols[j], [r[j] for r in rows]) for j in range(G)]
+
+    def blocks(self, q: int, mat) -> list[np.ndarray]:
+        """Per group, the dense blocks (B, m_q, nb) of matrix ``q`` from its entries ``mat``."""
+        _, nz_row, nz_col, nz_val = mat
+        G = self.size.size
+        height = self.height[:, q]
+        cells = height * self.nb
+        starts = np.concatenate([[0], np.cumsum(self.size * cells)])
+        buf = np.zeros(int(starts[-1]))
+        comp = self.comp[nz_col]  # a row's entries all lie in its component
+        g = self.group[comp]
+        where = starts[g] + (self.member[comp] * height[g] + self.row_local[q][nz_row]) * self.nb[g]
+        buf[where + self.local[nz_col]] = nz_val
+        return [buf[starts[j] : starts[j + 1]].reshape(self.size[j], height[j], self.nb[j]) for j in range(G)]
 
 
 def _spanning_entries(graph, mats, offsets, n_rows: int, n: int) -> dict:
@@ -255,31 +300,18 @@ def _gather_dense(tasks, K, structure, gathers) -> Blocks | None:
     return Blocks(n=n, n_blocks=K, groups=groups)
 
 
-def _gather_sparse(tasks, mats, K, structure, n) -> Blocks:
-    """Blocks scattered from the nonzero entries (large sparse levels)."""
-    local_col = np.empty(n, dtype=np.int64)
-    for cols, _ in structure:
-        local_col[cols] = np.arange(cols.shape[1])[None]
-    groups = []
-    for cols, rows in structure:
-        B, nb = cols.shape
-        member_of_col = np.full(n, -1, dtype=np.int64)
-        member_of_col[cols] = np.arange(B)[:, None]
-        levels = []
-        for p, t in enumerate(tasks):
-            pair = []
-            for q, vec in ((2 * p, t.b), (2 * p + 1, t.d)):
-                m_rows, nz_row, nz_col, nz_val = mats[q]
-                idx = rows[q]
-                local_row = np.full(m_rows, -1, dtype=np.int64)
-                owner = np.full(m_rows, -1, dtype=np.int64)
-                local_row[idx] = np.arange(idx.shape[1])[None]
-                owner[idx] = np.arange(B)[:, None]
-                block = np.zeros((B, idx.shape[1], nb))
-                mem = owner[nz_row]
-                keep = (mem >= 0) & (member_of_col[nz_col] == mem)
-                block[mem[keep], local_row[nz_row[keep]], local_col[nz_col[keep]]] = nz_val[keep]
-                pair += [block, vec[idx]]
-            levels.append(tuple(pair))
-        groups.append(BlockGroup(cols, levels, rows))
-    return Blocks(n=n, n_blocks=K, groups=groups)
+def _gather_sparse(tasks, mats, split: _Split, structure) -> Blocks:
+    """Blocks scattered from the nonzero entries (large sparse levels), one pass per matrix."""
+    groups = [[] for _ in structure]
+    for p, t in enumerate(tasks):
+        for q, vec in ((2 * p, t.b), (2 * p + 1, t.d)):
+            for levels, (_, rows), block in zip(groups, structure, split.blocks(q, mats[q])):
+                levels += [block, vec[rows[q]]]
+    return Blocks(
+        n=tasks[0].n,
+        n_blocks=split.K,
+        groups=[
+            BlockGroup(cols, [tuple(flat[4 * p : 4 * p + 4]) for p in range(len(tasks))], rows)
+            for flat, (cols, rows) in zip(groups, structure)
+        ],
+    )
