@@ -347,3 +347,36 @@ def test_the_one_block_witness_keeps_only_rows_that_link_columns():
     ((kind, witness),) = blocks._CACHE.values()
     assert kind is blocks._connected and set(witness) == {2}  # only the chain's A (matrix 2)
     assert sum(len(v) for v in witness.values()) == 2 * 59  # both entries of every chain row
+
+
+@given(specs, st.integers(1, 4), st.lists(specs, max_size=3), st.integers(0, 2**31 - 1))
+def test_sparse_and_dense_rows_give_the_same_blocks(spec, copies, others, seed):
+    """The sparse search (one pass per matrix over all groups) cuts the blocks the dense search cuts.
+
+    Several groups of equal shape, zero rows and empty levels included; the same columns, row
+    indices and entries, bit for bit, in the same order.
+    """
+    import scipy.sparse as sp
+
+    import hompc.blocks
+
+    stacked, _ = block_diagonal(_copies(spec, copies, seed) + [build(s) for s in others], seed=seed)
+    zero = stacked[0]  # a zero row: it touches no column and goes with the first block
+    stacked[0] = Task(
+        A=np.vstack([zero.A, np.zeros((1, zero.n))]), b=np.append(zero.b, 1.0), C=zero.C, d=zero.d, name=zero.name
+    )
+    sparse = [Task(A=sp.csr_array(t.A), b=t.b, C=sp.csr_array(t.C), d=t.d, name=t.name) for t in stacked]
+    hompc.blocks._CACHE.clear()
+    want = find_blocks(stacked)
+    got = find_blocks(sparse)
+    hompc.blocks._CACHE.clear()
+    if want is None:
+        assert got is None
+        return
+    assert (got.n, got.n_blocks, len(got.groups)) == (want.n, want.n_blocks, len(want.groups))
+    for g, w in zip(got.groups, want.groups):
+        assert np.array_equal(g.cols, w.cols)
+        assert all(np.array_equal(a, b) for a, b in zip(g.rows, w.rows))
+        for lg, lw in zip(g.levels, w.levels):
+            for a, b in zip(lg, lw):
+                assert a.shape == b.shape and np.array_equal(a, b)
