@@ -22,6 +22,7 @@ Rows that touch no variable (all zeros) are assigned to the first block.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,18 +41,32 @@ class BlockGroup:
     Attributes:
         cols: (B, nb) global columns of each block, increasing.
         levels: per level ``(A, b, C, d)`` with shapes (B, m, nb), (B, m),
-            (B, k, nb), (B, k).
+            (B, k, nb), (B, k). Given as a function for a block cut out only when first read
+            (see ``DENSE_ON_DEMAND_COLUMNS``).
         rows: per matrix (``A`` then ``C`` of each level) the (B, m) global row
             indices of each block's rows, in the order of ``levels``.
     """
 
     cols: np.ndarray
-    levels: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]
+    _levels: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] | Callable
     rows: list[np.ndarray]
+
+    @property
+    def levels(self) -> list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]]:
+        if callable(self._levels):
+            self._levels = self._levels()
+        return self._levels
 
     @property
     def size(self) -> int:
         return self.cols.shape[0]
+
+
+DENSE_ON_DEMAND_COLUMNS = 256
+"""Of sparse levels, a group of one block this wide is cut out dense only when its ``levels`` are
+read. The sparse steps (:mod:`hompc.hqp.sparse`, from ``hompc.hqp.cascade.SPARSE_MIN_COLUMNS``
+columns on) take such a block from the rows, so its dense copy is usually never needed: in the
+100-robot omni swap it was a (2068, 1584) collision block among others, 13 ms of 14 to cut out."""
 
 
 @dataclass
@@ -241,19 +256,26 @@ class _Split:
             rows.append([buf[starts[j] : starts[j + 1]].reshape(self.size[j], height[j]) for j in range(G)])
         return [(self.cols[j], [r[j] for r in rows]) for j in range(G)]
 
-    def blocks(self, q: int, mat) -> list[np.ndarray]:
-        """Per group, the dense blocks (B, m_q, nb) of matrix ``q`` from its entries ``mat``."""
+    def blocks(self, q: int, mat, wanted: np.ndarray) -> list[np.ndarray | None]:
+        """Per group, the dense blocks (B, m_q, nb) of matrix ``q`` from its entries ``mat``
+        (``None`` for the groups that ``wanted`` (G,) leaves out)."""
         _, nz_row, nz_col, nz_val = mat
         G = self.size.size
         height = self.height[:, q]
-        cells = height * self.nb
-        starts = np.concatenate([[0], np.cumsum(self.size * cells)])
+        cells = np.where(wanted, self.size * height * self.nb, 0)
+        starts = np.concatenate([[0], np.cumsum(cells)])
         buf = np.zeros(int(starts[-1]))
         comp = self.comp[nz_col]  # a row's entries all lie in its component
         g = self.group[comp]
+        keep = wanted[g]
+        if not keep.all():
+            comp, g, nz_row, nz_col, nz_val = comp[keep], g[keep], nz_row[keep], nz_col[keep], nz_val[keep]
         where = starts[g] + (self.member[comp] * height[g] + self.row_local[q][nz_row]) * self.nb[g]
         buf[where + self.local[nz_col]] = nz_val
-        return [buf[starts[j] : starts[j + 1]].reshape(self.size[j], height[j], self.nb[j]) for j in range(G)]
+        return [
+            buf[starts[j] : starts[j + 1]].reshape(self.size[j], height[j], self.nb[j]) if wanted[j] else None
+            for j in range(G)
+        ]
 
 
 def _spanning_entries(graph, mats, offsets, n_rows: int, n: int) -> dict:
@@ -301,17 +323,27 @@ def _gather_dense(tasks, K, structure, gathers) -> Blocks | None:
 
 
 def _gather_sparse(tasks, mats, split: _Split, structure) -> Blocks:
-    """Blocks scattered from the nonzero entries (large sparse levels), one pass per matrix."""
-    groups = [[] for _ in structure]
-    for p, t in enumerate(tasks):
-        for q, vec in ((2 * p, t.b), (2 * p + 1, t.d)):
-            for levels, (_, rows), block in zip(groups, structure, split.blocks(q, mats[q])):
-                levels += [block, vec[rows[q]]]
-    return Blocks(
-        n=tasks[0].n,
-        n_blocks=split.K,
-        groups=[
-            BlockGroup(cols, [tuple(flat[4 * p : 4 * p + 4]) for p in range(len(tasks))], rows)
-            for flat, (cols, rows) in zip(groups, structure)
-        ],
-    )
+    """Blocks scattered from the nonzero entries (large sparse levels), one pass per matrix.
+
+    A group of one block of ``DENSE_ON_DEMAND_COLUMNS`` or more columns is cut out when its
+    levels are first read.
+    """
+    later = (split.size == 1) & (split.nb >= DENSE_ON_DEMAND_COLUMNS)
+
+    def cut(wanted: np.ndarray) -> list[list]:
+        flat = [[] for _ in structure]
+        for p, t in enumerate(tasks):
+            for q, vec in ((2 * p, t.b), (2 * p + 1, t.d)):
+                for levels, (_, rows), block in zip(flat, structure, split.blocks(q, mats[q], wanted)):
+                    levels += [block, vec[rows[q]]]
+        return [[tuple(f[4 * p : 4 * p + 4]) for p in range(len(tasks))] for f in flat]
+
+    now = cut(~later) if not later.all() else [None] * len(structure)
+    groups = []
+    for g, (cols, rows) in enumerate(structure):
+        if later[g]:
+            wanted = np.arange(later.size) == g
+            groups.append(BlockGroup(cols, lambda wanted=wanted, g=g: cut(wanted)[g], rows))
+        else:
+            groups.append(BlockGroup(cols, now[g], rows))
+    return Blocks(n=tasks[0].n, n_blocks=split.K, groups=groups)

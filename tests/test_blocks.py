@@ -354,7 +354,7 @@ def test_sparse_and_dense_rows_give_the_same_blocks(spec, copies, others, seed):
     """The sparse search (one pass per matrix over all groups) cuts the blocks the dense search cuts.
 
     Several groups of equal shape, zero rows and empty levels included; the same columns, row
-    indices and entries, bit for bit, in the same order.
+    indices and entries, bit for bit, in the same order; also for blocks cut out on demand.
     """
     import scipy.sparse as sp
 
@@ -368,15 +368,21 @@ def test_sparse_and_dense_rows_give_the_same_blocks(spec, copies, others, seed):
     sparse = [Task(A=sp.csr_array(t.A), b=t.b, C=sp.csr_array(t.C), d=t.d, name=t.name) for t in stacked]
     hompc.blocks._CACHE.clear()
     want = find_blocks(stacked)
-    got = find_blocks(sparse)
     hompc.blocks._CACHE.clear()
-    if want is None:
-        assert got is None
-        return
-    assert (got.n, got.n_blocks, len(got.groups)) == (want.n, want.n_blocks, len(want.groups))
-    for g, w in zip(got.groups, want.groups):
-        assert np.array_equal(g.cols, w.cols)
-        assert all(np.array_equal(a, b) for a, b in zip(g.rows, w.rows))
-        for lg, lw in zip(g.levels, w.levels):
-            for a, b in zip(lg, lw):
-                assert a.shape == b.shape and np.array_equal(a, b)
+    wide = hompc.blocks.DENSE_ON_DEMAND_COLUMNS
+    for on_demand in (wide, 0):  # 0: every group of one block is cut out when first read
+        hompc.blocks.DENSE_ON_DEMAND_COLUMNS = on_demand
+        try:
+            got = find_blocks(sparse)
+        finally:
+            hompc.blocks.DENSE_ON_DEMAND_COLUMNS = wide
+        if want is None:
+            assert got is None
+            return
+        assert (got.n, got.n_blocks, len(got.groups)) == (want.n, want.n_blocks, len(want.groups))
+        for g, w in zip(got.groups, want.groups):
+            assert np.array_equal(g.cols, w.cols)
+            assert all(np.array_equal(a, b) for a, b in zip(g.rows, w.rows))
+            for lg, lw in zip(g.levels, w.levels):
+                for a, b in zip(lg, lw):
+                    assert a.shape == b.shape and np.array_equal(a, b)
