@@ -128,7 +128,7 @@ def find_blocks(tasks: list[Task], *, min_columns: int = 0) -> Blocks | None:
                 if blocks is not None:
                     return blocks
     mats = _entries(tasks)
-    split = _Split(mats, n)
+    split = _Split(mats, n, witness=not any_sparse)  # only a dense answer is remembered
     K = split.K
     if K == 1:
         if not any_sparse:
@@ -182,13 +182,13 @@ class _Split:
     index in that group. Per column: its ``comp`` and its ``local`` index in its block. Per
     matrix ``q`` and row: its component ``row_comp[q]`` (0 for a row without entries) and its
     index ``row_local[q]`` among that component's rows of ``q``. When ``K == 1`` only
-    ``witness`` is set: the entries of a spanning tree (:func:`_spanning_entries`).
+    ``witness`` is set (if asked for): the entries of a spanning tree (:func:`_spanning_entries`).
 
     Every step is one vectorised pass per matrix, whatever the number of groups: the blocks of
     all groups are cut out of one buffer per matrix (:meth:`groups`, :meth:`blocks`).
     """
 
-    def __init__(self, mats, n: int) -> None:
+    def __init__(self, mats, n: int, witness: bool = True) -> None:
         offsets = np.cumsum([0] + [m[0] for m in mats])
         n_rows = int(offsets[-1])
         r = np.concatenate([m[1] + off for m, off in zip(mats, offsets[:-1])])
@@ -210,7 +210,8 @@ class _Split:
         self.K = K = order.size
         self.witness = None
         if K == 1:
-            self.witness = _spanning_entries(graph, mats, offsets, n_rows, n)
+            if witness:
+                self.witness = _spanning_entries(graph, mats, offsets, n_rows, n)
             return
         comp_of_raw = np.zeros(raw.max() + 1, dtype=np.int64)
         comp_of_raw[col_raw] = self.comp  # rows without entries keep component 0
