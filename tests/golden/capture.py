@@ -190,8 +190,10 @@ def machine() -> dict:
                     fn.restype = ctypes.c_char_p
                     kernels.append(fn().decode())
                     break
-    from numpy._core._multiarray_umath import __cpu_features__
-
+    try:
+        from numpy._core._multiarray_umath import __cpu_features__
+    except ImportError:  # a numpy without it: the CPU and the kernels still tell machines apart
+        __cpu_features__ = {}
     simd = [f for f in ("AVX512_SKX", "AVX512F", "AVX2", "FMA3", "AVX") if __cpu_features__.get(f)]
     return {"cpu": cpu, "blas_kernels": sorted(set(kernels)), "simd": simd}
 
