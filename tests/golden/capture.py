@@ -170,16 +170,10 @@ def load_cases(path: Path = OUT):
 
 def machine() -> dict:
     """What decides the last bits of an answer here: the CPU, OpenBLAS's kernels, numpy's SIMD."""
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
     import numpy
     import scipy
+
+    from hompc.bench.machine import _cpu_model  # what the benchmark records name the CPU by
 
     kernels = []
     for pkg in (numpy, scipy):
@@ -195,7 +189,7 @@ def machine() -> dict:
     except ImportError:  # a numpy without it: the CPU and the kernels still tell machines apart
         __cpu_features__ = {}
     simd = [f for f in ("AVX512_SKX", "AVX512F", "AVX2", "FMA3", "AVX") if __cpu_features__.get(f)]
-    return {"cpu": cpu, "blas_kernels": sorted(set(kernels)), "simd": simd}
+    return {"cpu": _cpu_model(), "blas_kernels": sorted(set(kernels)), "simd": simd}
 
 
 def machine_key(m: dict) -> str:
@@ -241,34 +235,36 @@ def reference_for(here: dict, refs: list[dict]) -> dict | None:
     return refs[0] if here["cpu"] == refs[0]["machine"]["cpu"] else None
 
 
-def _solve_all(cases) -> tuple[dict, dict]:
-    """Every case and variant solved here: ``(meta answers per case, arrays)``."""
+def _solve_into(i: int, tasks, variants, arrays: dict) -> dict:
+    """Case ``i`` solved with each of ``variants``: its numbers into ``arrays``, returns the rest
+    (names, solvers, blocks) per variant."""
     from hompc import solve_hierarchical
 
-    answers, arrays = {}, {}
-    for c, tasks in cases:
-        i = c["index"]
-        answers[i] = {}
-        for v in c["answers"]:
-            fresh_caches()
-            for f, value in answer(solve_hierarchical(tasks, **VARIANTS[v])).items():
-                if f in TEXT_FIELDS or f == "blocks":
-                    answers[i].setdefault(v, {})[f] = value
-                else:
-                    arrays[f"h{i}.{v}.{f}"] = value
-            answers[i].setdefault(v, {})
-    return answers, arrays
+    answers: dict = {}
+    for v in variants:
+        fresh_caches()
+        answers[v] = {}
+        for f, value in answer(solve_hierarchical(tasks, **VARIANTS[v])).items():
+            if f in TEXT_FIELDS or f == "blocks":
+                answers[v][f] = value
+            else:
+                arrays[f"h{i}.{v}.{f}"] = value
+    return answers
+
+
+def _revision() -> str:
+    import subprocess
+
+    return subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
 
 
 def capture_this_machine() -> Path:
     """Solve the stored hierarchies here and write this machine's reference ``answers-<key>.npz``."""
-    import subprocess
-
     _, cases, _ = load_cases()
-    answers, arrays = _solve_all(cases)
+    arrays: dict = {}
+    answers = {c["index"]: _solve_into(c["index"], tasks, c["answers"], arrays) for c, tasks in cases}
     here = machine()
-    rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    arrays["meta"] = np.asarray(json.dumps({"machine": here, "captured_at": rev, "answers": answers}))
+    arrays["meta"] = np.asarray(json.dumps({"machine": here, "captured_at": _revision(), "answers": answers}))
     path = HERE / f"answers-{machine_key(here)}.npz"
     np.savez_compressed(path, **arrays)
     print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB) for {here}")
@@ -305,8 +301,6 @@ def main() -> int:
     if sys.argv[1:] == ["--this-machine"]:
         capture_this_machine()
         return 0
-    from hompc import solve_hierarchical
-
     arrays: dict = {}
     meta = {"hierarchies": [], "variants": VARIANTS}
     for i, (source, tasks) in enumerate(hierarchies()):
@@ -317,22 +311,10 @@ def main() -> int:
             _put_matrix(arrays, key + ".C", t.C)
             arrays[key + ".d"] = t.d
         variants = list(VARIANTS) if source in ("random", "blocks", "examples") else ["default"]
-        entry = {"index": i, "source": source, "levels": [t.name for t in tasks], "answers": {}}
-        for v in variants:
-            fresh_caches()
-            sol = solve_hierarchical(tasks, **VARIANTS[v])
-            ans = answer(sol)
-            for f, value in ans.items():
-                if f in TEXT_FIELDS or f == "blocks":
-                    entry["answers"].setdefault(v, {})[f] = value
-                else:
-                    arrays[f"h{i}.{v}.{f}"] = value
-            entry["answers"].setdefault(v, {})
-        meta["hierarchies"].append(entry)
-    import subprocess
-
-    rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
-    meta["captured_at"] = rev
+        levels = [t.name for t in tasks]
+        answers = _solve_into(i, tasks, variants, arrays)
+        meta["hierarchies"].append({"index": i, "source": source, "levels": levels, "answers": answers})
+    meta["captured_at"] = _revision()
     arrays["meta"] = np.asarray(json.dumps(meta))
     np.savez_compressed(OUT, **arrays)
     counts: dict = {}
