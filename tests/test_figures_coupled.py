@@ -95,3 +95,4 @@ def test_before_after_frame_pairs_the_hierarchical_cases_of_both_records():
     assert list(frame.index) == [("omni", 40)]
     row = frame.loc[("omni", 40)]
     assert row["median before / now"] == 2.0 and row["p95 before / now"] == 4.0 and row["max before / now"] == 3.0
+    assert row["machine before / now"] == "? / ?"  # records that do not name their CPU

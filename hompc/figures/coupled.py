@@ -131,7 +131,8 @@ def scaling_frame(records: Sequence[dict]) -> pd.DataFrame:
 
 def before_after_frame(records: Sequence[dict], before: Sequence[dict] | None = None) -> pd.DataFrame:
     """The hierarchical cases of both records: step median, p95 and max before the crowded-phase
-    solver work (``bench/rtf_swap_before.json``, solver of commit 0094f57) and now, and their ratios."""
+    solver work (``bench/rtf_swap_before.json``, solver of commit 0094f57) and now, their ratios,
+    and the CPU each was measured on."""
     if before is None:
         before = json.loads((BENCH_DIR / "rtf_swap_before.json").read_text())["records"]
     old = {r["case_id"]: r for r in before if r["method"] == "hierarchical"}
@@ -146,8 +147,14 @@ def before_after_frame(records: Sequence[dict], before: Sequence[dict] | None = 
             row[f"{label} now [ms]"] = r[key]
             row[f"{label} before / now"] = b[key] / r[key] if b[key] and r[key] else np.nan
         row["complete before / now"] = f"{b['complete']} / {r['complete']}"
+        row["machine before / now"] = f"{_cpu(b)} / {_cpu(r)}"  # a ratio across CPUs carries their speeds too
         rows.append(row)
     return pd.DataFrame(rows).set_index(["fleet", "N"]).sort_index()
+
+
+def _cpu(record: dict) -> str:
+    """The CPU a record was measured on (``"?"`` if it does not say)."""
+    return (record.get("machine") or {}).get("cpu", "?")
 
 
 def target_frame(records: Sequence[dict]) -> pd.DataFrame:
