@@ -223,6 +223,13 @@ class HOMPC:
         backend, sigma, tau, split: solver settings (:func:`hompc.solve_hierarchical`);
             with ``split`` robots that no task couples are solved as independent
             blocks (exactly the same plan, much faster for large fleets).
+        violation_tolerance: :func:`hompc.solve_hierarchical`'s setting for levels of
+            inequalities. The nominal of a step is the previous plan, and the levels
+            below the input limits (and every other inequality level) were allowed to
+            push it past those rows by their hold margins (``1e-9`` relative). With the
+            default ``1e-8`` such a level needs no QP until the violation exceeds
+            ``1e-8 * max(1, |d|)``; ``0`` removes every violation at every step (a QP per
+            robot and level in a fleet that drives at its limits).
 
     Raises:
         TaskError: empty fleet, bad horizon or dt, unknown mode, a task that
@@ -244,6 +251,7 @@ class HOMPC:
         sigma: float = 1e-6,
         tau: float = 1e-6,
         split="auto",
+        violation_tolerance: float = 1e-8,
     ) -> None:
         self.layout = Layout(fleet, horizon)
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
@@ -254,6 +262,9 @@ class HOMPC:
         self.sigma = sigma
         self.tau = tau
         self.split = split
+        if not (isinstance(violation_tolerance, (int, float)) and 0 <= violation_tolerance < math.inf):
+            raise TaskError(f"violation_tolerance must be a non-negative finite number, got {violation_tolerance!r}")
+        self.violation_tolerance = float(violation_tolerance)
         self.dynamics = Dynamics()
         self.input_limits = InputLimits()
         self.rate_limits = InputRateLimits(tie_first=tie_first_rate)
@@ -396,7 +407,13 @@ class HOMPC:
         """Solve the levels in the current mode."""
         if self.mode == "hierarchical":
             return solve_hierarchical(
-                levels, backend=self.backend, sigma=self.sigma, tau=self.tau, split=self.split, warm=self._warm
+                levels,
+                backend=self.backend,
+                sigma=self.sigma,
+                tau=self.tau,
+                split=self.split,
+                warm=self._warm,
+                violation_tolerance=self.violation_tolerance,
             )
         return solve_weighted(levels, weights, backend=self.backend, sigma=self.sigma)
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from hompc.hqp import level_qp
 from hompc.hqp import nullspace as ns
-from hompc.hqp.held import HeldProducts, drop_test, hold_scale, priority_lost, row_norms
+from hompc.hqp.held import HeldProducts, drop_test, hold_scale, priority_lost, row_norms, satisfied_below
 from hompc.hqp.level_qp import LevelAnswer
 
 
@@ -73,10 +73,16 @@ class OneBlock:
         """Whether the level can move ``x``: it has equalities, or inequalities ``x_bar`` violates.
 
         Otherwise ``x_p = 0, mu_p = 0`` is its unique optimum (the cost
-        ``sigma/2 ||x_p||^2 + 1/2 ||mu_p||^2`` is zero there), and no QP is solved.
+        ``sigma/2 ||x_p||^2 + 1/2 ||mu_p||^2`` is zero there), and no QP is solved. A
+        violation within ``violation_tolerance`` (see :func:`hompc.solve_hierarchical`)
+        does not count.
         """
         h, k = self.h, self.k
-        return self.nz > 0 and (self.m > 0 or (k > 0 and bool((self.Cx_all[h : h + k] > self.d).any())))
+        if self.nz == 0 or (self.m == 0 and k == 0):
+            return False
+        if self.m > 0:
+            return True
+        return bool((self.Cx_all[h : h + k] > satisfied_below(self.d, self.opts.violation_tolerance)).any())
 
     solve_level_qp = level_qp.solve_block_level
     """Eq. (8): :func:`hompc.hqp.level_qp.solve_block_level` (returns a :class:`~hompc.hqp.level_qp.LevelAnswer`)."""

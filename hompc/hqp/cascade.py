@@ -78,6 +78,7 @@ class Options:
     fast_paths: bool
     levs: list
     warm: dict | None = None
+    violation_tolerance: float = 0.0
 
 
 def solve_hierarchical(
@@ -93,6 +94,7 @@ def solve_hierarchical(
     split: bool | str = "auto",
     sparse: bool | str = "auto",
     warm: dict | None = None,
+    violation_tolerance: float = 0.0,
 ) -> HierarchicalSolution:
     """Solve a strict-priority hierarchy of tasks, eqs. (4)-(13).
 
@@ -136,6 +138,15 @@ def solve_hierarchical(
             level's final working rows and start the next call's working sets with the rows
             of the same pattern (:func:`hompc.hqp.components.row_keys`). Only the order in
             which rows join changes, not the optimum. ``None``: start cold.
+        violation_tolerance: a level of inequalities only (no equality rows) whose rows
+            ``x_bar`` violates by at most ``violation_tolerance * max(1, |d|)`` each needs no
+            QP: ``x_p = 0``, and its rows are held where ``x_bar`` leaves them (eq. 13 holds
+            them at ``max(d, C x_bar)``). The level's answer then differs from its QP's
+            optimum by about that violation. ``0`` (the default) solves the QP for any
+            violation. An MPC sets it above ``hold_tolerance``: its nominal is the previous
+            plan, which lower levels were allowed to push past these rows by their hold
+            margins, and removing that 1e-9 costs a QP per block and level at every step
+            (:class:`hompc.HOMPC` uses ``1e-8``).
 
     Returns:
         A :class:`HierarchicalSolution` with ``x`` and a per-level report.
@@ -156,6 +167,8 @@ def solve_hierarchical(
         raise TaskError(f"split must be True, False or 'auto', got {split!r}")
     if sparse not in (True, False, "auto"):
         raise TaskError(f"sparse must be True, False or 'auto', got {sparse!r}")
+    if not (violation_tolerance >= 0 and np.isfinite(violation_tolerance)):
+        raise TaskError(f"violation_tolerance must be non-negative and finite, got {violation_tolerance}")
     if warm is not None and not isinstance(warm, dict):
         raise TaskError(f"warm must be a dict kept between calls, or None, got {type(warm).__name__}")
     t_start = time.perf_counter()
@@ -164,7 +177,19 @@ def solve_hierarchical(
     blocks = None
     if split is not False:
         blocks = find_blocks(stacked, min_columns=SPLIT_MIN_COLUMNS if split == "auto" else 0)
-    opts = Options(be, be_name, sigma, tau, hold_tolerance, drop_tolerance, max_hold_tolerance, fast_paths, levs, warm)
+    opts = Options(
+        be,
+        be_name,
+        sigma,
+        tau,
+        hold_tolerance,
+        drop_tolerance,
+        max_hold_tolerance,
+        fast_paths,
+        levs,
+        warm,
+        float(violation_tolerance),
+    )
     out = Record(n, L)
     use_sparse = fast_paths and sparse is not False
     if blocks is None:

@@ -62,6 +62,15 @@ def hold_scale(bound: np.ndarray) -> np.ndarray:
     return np.maximum(1.0, np.abs(bound))
 
 
+def satisfied_below(d: np.ndarray, tolerance: float) -> np.ndarray:
+    """The largest ``C x`` that counts as satisfying a level's own row ``C x <= d``.
+
+    ``d`` itself, or ``d + tolerance * max(1, |d|)`` with a ``violation_tolerance`` (see
+    :func:`hompc.solve_hierarchical`).
+    """
+    return d + tolerance * hold_scale(d) if tolerance else d
+
+
 class HeldProducts:
     """``C_all[:rows] @ N`` for the current null-space basis ``N``, kept along its updates.
 

@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 from hompc.hqp import level_qp
-from hompc.hqp.held import hold_scale, priority_lost
+from hompc.hqp.held import hold_scale, priority_lost, satisfied_below
 from hompc.qp import mv
 
 
@@ -124,7 +124,7 @@ class BlockStack:
         if self.m:
             needs = np.ones(B, dtype=bool)
         elif self.k:
-            needs = np.any(mv(self.C, self.x) > self.d, axis=1)
+            needs = np.any(mv(self.C, self.x) > satisfied_below(self.d, self.opts.violation_tolerance), axis=1)
         else:
             needs = np.zeros(B, dtype=bool)
         if self.nz == 0:
