@@ -21,7 +21,10 @@ missing from the triangulation, cells that do not tile the rectangle), the call
 falls back to :func:`voronoi_cells_reference`: the original construction that
 clips the rectangle one half-plane at a time (Sutherland-Hodgman for a convex
 polygon), nearest neighbours first, stopping once no farther generator can cut
-the cell. Both paths then drop near-duplicate vertices.
+the cell. Up to ``SMALL_FLEET`` generators the reference is used from the start:
+in plain Python floats it takes about 130 us for 6 generators where the
+triangulation and its numpy passes take about 280 us (V-B1's fleet; measured on
+the AMD EPYC of bench/authors.json). Both paths then drop near-duplicate vertices.
 
 The centroid of eq. (23) with a density ``phi``,
 ``c = int q phi(q) dq / int phi(q) dq``, is exact for a uniform density (the
@@ -57,6 +60,10 @@ __all__ = [
 ]
 
 Density = Callable[[np.ndarray], np.ndarray]
+
+SMALL_FLEET = 10
+"""Up to this many generators the cells come from the reference clipping (plain floats): faster there than the
+triangulation and its vectorised clipping (measured crossover: 10-12 generators)."""
 
 
 class Rectangle:
@@ -118,35 +125,69 @@ def clip_halfplane(polygon: np.ndarray, normal: np.ndarray, offset: float) -> np
 def voronoi_cells_reference(points: np.ndarray, area) -> list[np.ndarray]:
     """Reference construction of :func:`voronoi_cells`: clip the rectangle one half-plane at a time.
 
-    Kept as the ground truth for tests and as the fallback for inputs qhull
-    cannot handle; it loops over generators in Python (O(n^2) work).
+    The ground truth for tests, the fallback for inputs qhull cannot handle, and the cells of
+    a few generators (up to ``SMALL_FLEET``, where it is the faster construction). It loops over
+    generators in Python, in plain floats, nearest neighbours first, and stops once no
+    farther generator can cut the cell (O(n^2) work at worst).
 
     Returns:
         One convex polygon (k_i, 2) per point, counter-clockwise; empty (0, 2)
-        if no part of the rectangle is closest to that point. Coincident
-        generators (closer than 1e-12) share one cell. A polygon may repeat a
-        vertex (to rounding) where a bisector passes through a vertex, and a
-        cell touching the rectangle only along a segment may come out as a
-        polygon without area.
+        if no part of the rectangle is closest to that point. Coincident generators
+        (closer than 1e-12) share one cell. A polygon may repeat a vertex (to rounding)
+        where a bisector passes through a vertex, and a cell touching the rectangle only
+        along a segment may come out as a polygon without area.
     """
     rect = Rectangle.of(area)
-    points = _generators(points)
-    base = rect.polygon
+    return [np.array(cell, dtype=float).reshape(-1, 2) for cell in _reference_cells(_generators(points), rect)]
+
+
+def _reference_cells(points: np.ndarray, rect: Rectangle) -> list[list[tuple[float, float]]]:
+    """The cells of :func:`voronoi_cells_reference` as lists of ``(x, y)`` vertices."""
+    n = points.shape[0]
+    base = [(rect.xmin, rect.ymin), (rect.xmax, rect.ymin), (rect.xmax, rect.ymax), (rect.xmin, rect.ymax)]
+    P = points.tolist()
     diff = points[None, :, :] - points[:, None, :]
-    dist = np.linalg.norm(diff, axis=-1)
+    dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+    order = np.argsort(dist, axis=1, kind="stable").tolist()
+    dist = dist.tolist()
     cells = []
-    for i in range(points.shape[0]):
+    for i in range(n):
+        xi, yi = P[i]
         cell = base
-        for j in np.argsort(dist[i]):
-            if j == i or dist[i, j] < 1e-12:
+        for j in order[i]:
+            dij = dist[i][j]
+            if j == i or dij < 1e-12:
                 continue
             # cell vertices farther than half the distance to p_j could be cut; otherwise stop
-            if cell.shape[0] == 0 or np.max(np.linalg.norm(cell - points[i], axis=1)) <= 0.5 * dist[i, j]:
+            if not cell or max((x - xi) ** 2 + (y - yi) ** 2 for x, y in cell) <= 0.25 * dij * dij:
                 break
-            normal = diff[i, j]
-            cell = clip_halfplane(cell, normal, float(normal @ (points[i] + points[j]) / 2))
+            xj, yj = P[j]
+            nx, ny = xj - xi, yj - yi
+            cell = _clip_convex(cell, nx, ny, (nx * (xi + xj) + ny * (yi + yj)) / 2)
         cells.append(cell)
     return cells
+
+
+def _clip_convex(cell: list, nx: float, ny: float, offset: float) -> list:
+    """:func:`clip_halfplane` on a polygon given as a list of ``(x, y)`` (plain floats, for few vertices)."""
+    tol = 1e-12 * max(1.0, abs(offset))
+    s = [nx * x + ny * y - offset for x, y in cell]
+    inside = [v <= tol for v in s]
+    if all(inside):
+        return cell
+    if not any(inside):
+        return []
+    out = []
+    k = len(cell)
+    for a in range(k):
+        b = a + 1 if a + 1 < k else 0
+        if inside[a]:
+            out.append(cell[a])
+        if inside[a] != inside[b]:
+            t = s[a] / (s[a] - s[b])
+            (xa, ya), (xb, yb) = cell[a], cell[b]
+            out.append((xa + t * (xb - xa), ya + t * (yb - ya)))
+    return out
 
 
 def _generators(points) -> np.ndarray:
@@ -327,11 +368,21 @@ def _fast_cells(points: np.ndarray, rect: Rectangle, areas: list | None = None) 
 
 
 def _flat_cells(points: np.ndarray, rect: Rectangle, areas: list | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Flat cells from the fast path, or from the reference when it declines (``areas``: see :func:`_fast_cells`)."""
-    flat = _fast_cells(points, rect, areas)
+    """Flat cells: of few generators from the reference, else from the fast path or, when it declines, the reference.
+
+    ``areas``: see :func:`_fast_cells`; the reference's cells leave it empty.
+    """
+    flat = _fast_cells(points, rect, areas) if points.shape[0] > SMALL_FLEET else None
     if flat is None:
-        flat = _clean(*_flatten(voronoi_cells_reference(points, rect)), _tolerance(rect))
+        flat = _clean(*_flatten_lists(_reference_cells(points, rect)), _tolerance(rect))
     return flat
+
+
+def _flatten_lists(cells: list[list[tuple[float, float]]]) -> tuple[np.ndarray, np.ndarray]:
+    """Cells as lists of ``(x, y)`` -> flat vertices (N, 2) and counts (n,)."""
+    counts = np.array([len(c) for c in cells], dtype=int)
+    flat = [v for c in cells for v in c]
+    return (np.array(flat, dtype=float) if flat else np.zeros((0, 2))), counts
 
 
 def voronoi_cells(points: np.ndarray, area) -> list[np.ndarray]:

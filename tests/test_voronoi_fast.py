@@ -102,8 +102,9 @@ def test_cells_equal_the_reference_polygons(kind, n, seed):
     """Every fast cell is the reference cell (same vertices, counter-clockwise), without taking the fallback."""
     points, ref = reference(kind, n, seed)
     rect = RECTS["square"]
-    assert voronoi._fast_cells(points, rect) is not None, "this input should not need the reference fallback"
-    cells = voronoi_cells(points, rect)
+    flat = voronoi._fast_cells(points, rect)
+    assert flat is not None, "this input should not need the reference fallback"
+    cells = voronoi._split(*flat)  # the fast path itself, also where few generators take the reference
     assert len(cells) == n
     for i, (cell, r) in enumerate(zip(cells, ref)):
         assert cell.ndim == 2 and cell.shape[1] == 2
@@ -258,3 +259,17 @@ def test_non_finite_generators_raise(bad):
     for f in (voronoi_cells, voronoi_centroids, coverage_cost):
         with pytest.raises(TaskError, match="NaN or infinite"):
             f(p, RECTS["square"])
+
+
+def test_few_generators_take_the_reference_clipping(monkeypatch):
+    """Up to SMALL_FLEET generators the cells are the reference's; from one more on, the triangulation's."""
+    calls = []
+    real = voronoi._fast_cells
+    monkeypatch.setattr(voronoi, "_fast_cells", lambda *a, **k: calls.append(1) or real(*a, **k))
+    for n, expected in ((voronoi.SMALL_FLEET, 0), (voronoi.SMALL_FLEET + 1, 1)):
+        points = make_points("inside", n, 0, RECTS["square"])
+        calls.clear()
+        cells = voronoi_cells(points, RECTS["square"])
+        assert len(calls) == expected, f"n = {n}"
+        for i, (cell, r) in enumerate(zip(cells, voronoi_cells_reference(points, RECTS["square"]))):
+            assert_same_polygon(cell, r, f"n={n} cell {i}")
