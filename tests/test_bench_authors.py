@@ -93,6 +93,43 @@ def test_driver_records_the_trajectory_the_failed_levels_and_the_walls(fake_auth
     assert case["arguments"] == {"hierarchical": True}
 
 
+def test_each_case_runs_the_authors_side_right_before_hompcs(fake_authors, monkeypatch):
+    """One driver process per case, then hompc's runs of that case: the walls of a ratio are taken together."""
+    import hompc.bench.authors as authors_module
+
+    order = []
+    real_driver, real_run = authors_module.run_authors_driver, authors_module.hompc_run
+
+    def driver(python, pythonpath, cases, repeats=3, **kw):
+        order.append(("authors", tuple(cases)))
+        return real_driver(python, pythonpath, cases, repeats, **kw)
+
+    def run(scenario, options, formulation, *args, **kw):
+        order.append(("hompc", options.get("method")))
+        return real_run(scenario, options, formulation, *args, **kw)
+
+    monkeypatch.setattr(authors_module, "run_authors_driver", driver)
+    monkeypatch.setattr(authors_module, "hompc_run", run)
+    records, _ = bench_authors(
+        sys.executable,
+        fake_authors,
+        cases=["a1-hierarchical", "a1-weighted-10"],
+        formulations=("paper",),
+        repeats=1,
+        progress=None,
+    )
+    assert order == [
+        ("authors", ("a1-hierarchical",)),
+        ("hompc", "hierarchical"),
+        ("hompc", "hierarchical"),
+        ("authors", ("a1-weighted-10",)),
+        ("hompc", "weighted"),
+        ("hompc", "weighted"),
+    ]
+    assert [r["authors_case"] for r in records] == ["a1-hierarchical", "a1-weighted-10"]
+    assert all(len(r["authors_walls_s"]) == 1 and r["ratio"] > 0 for r in records)
+
+
 def test_driver_failures_and_malformed_answers_are_clear_errors(fake_authors, tmp_path):
     """A missing interpreter, a crashing driver or an answer off the protocol raise AuthorsBenchError."""
     with pytest.raises(AuthorsBenchError, match="does not exist"):

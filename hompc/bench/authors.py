@@ -9,7 +9,11 @@ one recorded run (also the warm-up), then ``repeats`` timed runs of the scenario
 with ``closed_loop_only=True`` (the controller built and the closed loop run; the KPIs the
 scenario computes after the loop are left out, as the authors' functions compute none), for
 each hompc formulation (``paper`` and ``authors``, :data:`~hompc.scenarios.base.FORMULATIONS`).
-The two sides run one after the other, never at the same time.
+The two sides run one after the other, never at the same time, and case by case: one driver
+process per case, then hompc's runs of that case. So the two walls of a ratio are taken within
+seconds of each other; this 2-core machine's speed drifts by tens of percent over minutes, and
+with every authors' case first and every hompc case after it, one side of a ratio could fall
+in a slow phase and the other not.
 
 One record per (case, formulation) with ``scenario``, ``variant``, ``formulation``,
 ``authors_wall_s`` and ``hompc_wall_s`` (medians of the timed runs, whole closed-loop runs
@@ -331,7 +335,8 @@ def bench_authors(
         repeats: timed runs per side and case (after one recorded warm-up run).
         replay: also run the ``authors`` formulation with their failed levels replayed.
         progress: called with a line of text per finished piece (``None``: silent).
-        authors_result: the driver's answer, if already at hand (skips the subprocess).
+        authors_result: the driver's answer, if already at hand: the cases it holds run no
+            subprocess (the others still do, each right before hompc's runs of it).
 
     Returns:
         ``(records, trajectories)``; see the module docstring.
@@ -342,17 +347,19 @@ def bench_authors(
         raise AuthorsBenchError(f"unknown case {unknown[0]!r}; known: {', '.join(AUTHORS_CASES)}")
     say = progress or (lambda text: None)
     load_start = machine_info()["load_average"]
-    if authors_result is None:
 
-        def on_line(obj: dict) -> None:
-            run = obj.get("repeat", 0) + 1
-            say(f"  authors {obj.get('progress')}: run {run}/{repeats} {obj.get('wall_s', 0):.2f} s")
+    def on_line(obj: dict) -> None:
+        run = obj.get("repeat", 0) + 1
+        say(f"  authors {obj.get('progress')}: run {run}/{repeats} {obj.get('wall_s', 0):.2f} s")
 
-        authors_result = run_authors_driver(python, pythonpath, cases, repeats, progress=on_line)
-    by_case = {c["case"]: c for c in authors_result["cases"]}
+    by_case = {} if authors_result is None else {c["case"]: c for c in authors_result["cases"]}
     trajectories: dict[str, np.ndarray] = {}
     records = []
     for name in cases:
+        if name not in by_case:  # the authors' runs of this case, right before hompc's
+            result = run_authors_driver(python, pythonpath, [name], repeats, progress=on_line)
+            by_case[name] = result["cases"][0]
+            authors_result = authors_result or result
         a = by_case[name]
         label, scenario, options = AUTHORS_CASES[name]
         A = np.asarray(a["states"], dtype=float)
