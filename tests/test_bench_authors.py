@@ -93,20 +93,20 @@ def test_driver_records_the_trajectory_the_failed_levels_and_the_walls(fake_auth
     assert case["arguments"] == {"hierarchical": True}
 
 
-def test_each_case_runs_the_authors_side_right_before_hompcs(fake_authors, monkeypatch):
-    """One driver process per case, then hompc's runs of that case: the walls of a ratio are taken together."""
+def test_the_timed_runs_of_both_sides_alternate(fake_authors, monkeypatch):
+    """Per repeat one driver process (their warm-up and one timed run), then hompc's timed run: walls in pairs."""
     import hompc.bench.authors as authors_module
 
     order = []
     real_driver, real_run = authors_module.run_authors_driver, authors_module.hompc_run
 
     def driver(python, pythonpath, cases, repeats=3, **kw):
-        order.append(("authors", tuple(cases)))
+        order.append(("authors", tuple(cases), repeats))
         return real_driver(python, pythonpath, cases, repeats, **kw)
 
-    def run(scenario, options, formulation, *args, **kw):
-        order.append(("hompc", options.get("method")))
-        return real_run(scenario, options, formulation, *args, **kw)
+    def run(scenario, options, formulation, *args, closed_loop_only=False, **kw):
+        order.append(("hompc", options.get("method"), "timed" if closed_loop_only else "recorded"))
+        return real_run(scenario, options, formulation, *args, closed_loop_only=closed_loop_only, **kw)
 
     monkeypatch.setattr(authors_module, "run_authors_driver", driver)
     monkeypatch.setattr(authors_module, "hompc_run", run)
@@ -115,19 +115,23 @@ def test_each_case_runs_the_authors_side_right_before_hompcs(fake_authors, monke
         fake_authors,
         cases=["a1-hierarchical", "a1-weighted-10"],
         formulations=("paper",),
-        repeats=1,
+        repeats=2,
         progress=None,
     )
-    assert order == [
-        ("authors", ("a1-hierarchical",)),
-        ("hompc", "hierarchical"),
-        ("hompc", "hierarchical"),
-        ("authors", ("a1-weighted-10",)),
-        ("hompc", "weighted"),
-        ("hompc", "weighted"),
-    ]
+    pairs = []
+    for case, method in (("a1-hierarchical", "hierarchical"), ("a1-weighted-10", "weighted")):
+        pairs += [
+            ("authors", (case,), 1),
+            ("hompc", method, "recorded"),
+            ("hompc", method, "timed"),
+            ("authors", (case,), 1),
+            ("hompc", method, "timed"),
+        ]
+    assert order == pairs
     assert [r["authors_case"] for r in records] == ["a1-hierarchical", "a1-weighted-10"]
-    assert all(len(r["authors_walls_s"]) == 1 and r["ratio"] > 0 for r in records)
+    for r in records:
+        assert len(r["authors_walls_s"]) == len(r["hompc_walls_s"]) == 2
+        assert r["ratio"] == pytest.approx(np.median(r["authors_walls_s"]) / np.median(r["hompc_walls_s"]))
 
 
 def test_driver_failures_and_malformed_answers_are_clear_errors(fake_authors, tmp_path):
@@ -267,6 +271,17 @@ def test_committed_starts_are_the_authors_draws(committed):
     np.testing.assert_allclose(starts["b1-6u-fixed"], b1, atol=1e-12)
     b2 = formation_centroid.initial_positions(formation_centroid.parameters("authors"))
     np.testing.assert_allclose(starts["b2-formation-first"], b2, atol=1e-12)
+
+
+def test_intro_row_of_chapter_7_quotes_the_committed_ratios(committed):
+    """book/intro.md gives, per scenario, the lowest and highest ratio of bench/authors.json (both formulations)."""
+    records, _ = committed
+    row = next(line for line in (ROOT / "book" / "intro.md").read_text().splitlines() if "07_computation_time" in line)
+    ratios = [r["ratio"] for r in records]
+    assert f"whole runs {round(min(ratios))}-{round(max(ratios))}x faster" in row
+    for scenario in sorted({r["scenario"] for r in records}):
+        got = [r["ratio"] for r in records if r["scenario"] == scenario]
+        assert f"{scenario} {round(min(got))}-{round(max(got))}x" in row, scenario
 
 
 def test_committed_time_to_goal_is_printed_one_step_early(committed):

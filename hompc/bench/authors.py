@@ -3,17 +3,19 @@
 The authors' side runs in a subprocess with **their** interpreter and their checkout on
 ``PYTHONPATH``: our driver script :mod:`hompc.bench.authors_driver` (standard library, numpy
 and their packages only) calls their scenario functions, records one run (the plant states
-after every step and which level QPs had no solution), then times ``repeats`` whole runs. The
-hompc side then runs here, in this process, on the initial states their run started from:
-one recorded run (also the warm-up), then ``repeats`` timed runs of the scenario's ``run()``
+after every step and which level QPs had no solution; also the warm-up) and times one whole
+run after it. The hompc side runs here, in this process, on the initial states their run
+started from: one recorded run (also the warm-up), then timed runs of the scenario's ``run()``
 with ``closed_loop_only=True`` (the controller built and the closed loop run; the KPIs the
 scenario computes after the loop are left out, as the authors' functions compute none), for
 each hompc formulation (``paper`` and ``authors``, :data:`~hompc.scenarios.base.FORMULATIONS`).
-The two sides run one after the other, never at the same time, and case by case: one driver
-process per case, then hompc's runs of that case. So the two walls of a ratio are taken within
-seconds of each other; this 2-core machine's speed drifts by tens of percent over minutes, and
-with every authors' case first and every hompc case after it, one side of a ratio could fall
-in a slow phase and the other not.
+
+The two sides never run at the same time, and their timed runs alternate: for each of the
+``repeats``, one driver process (a warm-up, then a timed run of theirs), then one timed run of
+hompc per formulation. So the walls of a ratio are taken in pairs, seconds apart. This 2-core
+machine's speed drifts by tens of percent within minutes (the same hompc run took 140 ms and
+79 ms a few minutes apart); with every authors' run first and every hompc run after them, one
+side of a ratio could fall in a slow phase and the other not.
 
 One record per (case, formulation) with ``scenario``, ``variant``, ``formulation``,
 ``authors_wall_s`` and ``hompc_wall_s`` (medians of the timed runs, whole closed-loop runs
@@ -336,7 +338,7 @@ def bench_authors(
         replay: also run the ``authors`` formulation with their failed levels replayed.
         progress: called with a line of text per finished piece (``None``: silent).
         authors_result: the driver's answer, if already at hand: the cases it holds run no
-            subprocess (the others still do, each right before hompc's runs of it).
+            subprocess (the others do, one per repeat, paired with hompc's timed runs).
 
     Returns:
         ``(records, trajectories)``; see the module docstring.
@@ -348,16 +350,21 @@ def bench_authors(
     say = progress or (lambda text: None)
     load_start = machine_info()["load_average"]
 
-    def on_line(obj: dict) -> None:
-        run = obj.get("repeat", 0) + 1
-        say(f"  authors {obj.get('progress')}: run {run}/{repeats} {obj.get('wall_s', 0):.2f} s")
+    def authors_run(name: str, r: int) -> dict:
+        """One driver process for case ``name``: their recorded warm-up and timed run ``r``."""
+
+        def on_line(obj: dict) -> None:
+            say(f"  authors {name}: run {r + 1}/{repeats} {obj.get('wall_s', 0):.2f} s")
+
+        return run_authors_driver(python, pythonpath, [name], 1, progress=on_line)
 
     by_case = {} if authors_result is None else {c["case"]: c for c in authors_result["cases"]}
     trajectories: dict[str, np.ndarray] = {}
     records = []
     for name in cases:
-        if name not in by_case:  # the authors' runs of this case, right before hompc's
-            result = run_authors_driver(python, pythonpath, [name], repeats, progress=on_line)
+        fresh = name not in by_case  # their runs of this case are still to come, paired with ours
+        if fresh:
+            result = authors_run(name, 0)
             by_case[name] = result["cases"][0]
             authors_result = authors_result or result
         a = by_case[name]
@@ -368,13 +375,17 @@ def bench_authors(
         failures: dict[int, int] = {}
         for step, priority in a["failed_level_qps"]:
             failures.setdefault(step, priority)
-        for formulation in formulations:
-            recorded = hompc_run(scenario, options, formulation, initial)  # also the warm-up
-            walls = []
-            for _ in range(repeats):
+        recordings = {f: hompc_run(scenario, options, f, initial) for f in formulations}  # also the warm-ups
+        hompc_walls: dict[str, list[float]] = {f: [] for f in formulations}
+        for r in range(repeats):
+            if fresh and r:
+                a["walls_s"] = [*a["walls_s"], authors_run(name, r)["cases"][0]["walls_s"][0]]
+            for formulation in formulations:
                 t0 = time.perf_counter()
                 hompc_run(scenario, options, formulation, initial, closed_loop_only=True)
-                walls.append(time.perf_counter() - t0)
+                hompc_walls[formulation].append(time.perf_counter() - t0)
+        for formulation in formulations:
+            recorded, walls = recordings[formulation], hompc_walls[formulation]
             H = _trajectory(recorded)
             dt = recorded.sim.dt
             trajectories[f"hompc_{formulation}__{name}"] = H
