@@ -56,7 +56,7 @@ def test_the_sparse_steps_skip_the_same_level():
     np.testing.assert_allclose(sol.x, 0.0, atol=2e-9)
 
 
-@pytest.mark.parametrize("bad", [-1e-9, np.nan, np.inf])
+@pytest.mark.parametrize("bad", [-1e-9, np.nan, np.inf, "1e-8", None])
 def test_a_bad_tolerance_is_a_clear_error(bad):
     with pytest.raises(TaskError, match="violation_tolerance"):
         solve_hierarchical(_levels(1, 0.0), violation_tolerance=bad)

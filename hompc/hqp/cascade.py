@@ -167,7 +167,7 @@ def solve_hierarchical(
         raise TaskError(f"split must be True, False or 'auto', got {split!r}")
     if sparse not in (True, False, "auto"):
         raise TaskError(f"sparse must be True, False or 'auto', got {sparse!r}")
-    if not (violation_tolerance >= 0 and np.isfinite(violation_tolerance)):
+    if not (isinstance(violation_tolerance, (int, float, np.floating)) and 0 <= violation_tolerance < np.inf):
         raise TaskError(f"violation_tolerance must be non-negative and finite, got {violation_tolerance}")
     if warm is not None and not isinstance(warm, dict):
         raise TaskError(f"warm must be a dict kept between calls, or None, got {type(warm).__name__}")
