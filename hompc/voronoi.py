@@ -103,23 +103,13 @@ class Rectangle:
 
 
 def clip_halfplane(polygon: np.ndarray, normal: np.ndarray, offset: float) -> np.ndarray:
-    """Part of a convex polygon (k, 2) with ``normal^T q <= offset``; vertex order is kept."""
-    if polygon.shape[0] == 0:
-        return polygon
-    s = polygon @ normal - offset
-    inside = s <= 1e-12 * max(1.0, abs(offset))
-    if inside.all():
-        return polygon
-    if not inside.any():
-        return polygon[:0]
-    nxt = np.roll(np.arange(polygon.shape[0]), -1)
-    crossing = inside != inside[nxt]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = np.where(crossing, s / (s - s[nxt]), 0.0)
-    cut = polygon + t[:, None] * (polygon[nxt] - polygon)
-    points = np.stack([polygon, cut], axis=1)  # per edge: its start vertex, then the crossing
-    keep = np.stack([inside, crossing], axis=1)
-    return points[keep]
+    """Part of a convex polygon (k, 2) with ``normal^T q <= offset``; vertex order is kept.
+
+    A vertex within ``1e-12 * max(1, |offset|)`` of the line counts as inside.
+    """
+    vertices = [tuple(v) for v in np.asarray(polygon, dtype=float).reshape(-1, 2).tolist()]
+    nx, ny = (float(c) for c in np.asarray(normal, dtype=float).reshape(2))
+    return np.array(_clip_convex(vertices, nx, ny, float(offset)), dtype=float).reshape(-1, 2)
 
 
 def voronoi_cells_reference(points: np.ndarray, area) -> list[np.ndarray]:
@@ -169,7 +159,7 @@ def _reference_cells(points: np.ndarray, rect: Rectangle) -> list[list[tuple[flo
 
 
 def _clip_convex(cell: list, nx: float, ny: float, offset: float) -> list:
-    """:func:`clip_halfplane` on a polygon given as a list of ``(x, y)`` (plain floats, for few vertices)."""
+    """:func:`clip_halfplane` on a polygon given as a list of ``(x, y)``, in plain floats (a cell has few vertices)."""
     tol = 1e-12 * max(1.0, abs(offset))
     s = [nx * x + ny * y - offset for x, y in cell]
     inside = [v <= tol for v in s]

@@ -273,3 +273,14 @@ def test_few_generators_take_the_reference_clipping(monkeypatch):
         assert len(calls) == expected, f"n = {n}"
         for i, (cell, r) in enumerate(zip(cells, voronoi_cells_reference(points, RECTS["square"]))):
             assert_same_polygon(cell, r, f"n={n} cell {i}")
+
+
+def test_clip_halfplane_keeps_the_part_on_the_allowed_side():
+    """The unit square cut at x <= 0.5: the left half, in order; all in or all out; the line's tolerance."""
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    np.testing.assert_array_equal(
+        voronoi.clip_halfplane(square, [1.0, 0.0], 0.5), [[0.0, 0.0], [0.5, 0.0], [0.5, 1.0], [0.0, 1.0]]
+    )
+    np.testing.assert_array_equal(voronoi.clip_halfplane(square, [1.0, 0.0], 2.0), square)
+    assert voronoi.clip_halfplane(square, [1.0, 0.0], -0.1).shape == (0, 2)
+    np.testing.assert_array_equal(voronoi.clip_halfplane(square, [1.0, 0.0], 1.0 - 1e-13), square)  # on the line
