@@ -360,3 +360,26 @@ def test_caches_follow_selection_and_layout_changes():
         big_rows, small_rows = task.rows(point), task.rows(small)
         assert big_rows.n == point.layout.n and small_rows.n == small.layout.n
         _assert_same_rows(type(task)().rows(small), small_rows)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_take_rows_equals_scipys_row_and_column_indexing(seed):
+    """take_rows gathers M[rows] (and [:, cols]) with the entries, order and shape that scipy's indexing gives."""
+    from hompc.hqp.held import take_rows
+
+    rng = np.random.default_rng(seed)
+    M = sp.random_array((40, 30), density=0.15, format="csr", rng=rng)
+    M.data[::7] = 0.0  # explicit zeros stay where they are stored
+    rows = rng.permutation(40)[: int(rng.integers(0, 40))]
+    for X in (M, M.toarray()):
+        got, want = take_rows(X, rows), sp.csr_array(X)[rows]
+        assert got.shape == want.shape
+        for name in ("indptr", "indices", "data"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+    cols = np.sort(rng.permutation(30)[:12])
+    position = np.full(30, -1)
+    position[cols] = np.arange(cols.size)
+    got, want = take_rows(M, rows, position, cols.size), M[rows][:, cols]
+    assert got.shape == want.shape
+    np.testing.assert_array_equal(got.toarray(), want.toarray())
+    assert got.nnz == want.nnz

@@ -28,6 +28,7 @@ from hompc.backends import get_backend
 from hompc.blocks import find_blocks
 from hompc.errors import TaskError
 from hompc.hqp.block import OneBlock
+from hompc.hqp.held import take_rows
 from hompc.hqp.reports import HierarchicalSolution, Record, level_reports
 from hompc.hqp.sparse import SparseBlock
 from hompc.hqp.stack import BlockStack
@@ -225,11 +226,13 @@ def _sparse_block(stacked, group) -> list | None:
     cols = group.cols[0]
     if cols.size < SPARSE_MIN_COLUMNS:
         return None
+    position = np.full(stacked[0].n, -1, dtype=np.int64)  # global column -> column of the block
+    position[cols] = np.arange(cols.size)
     out = []
     for p, t in enumerate(stacked):
         rows_A, rows_C = group.rows[2 * p][0], group.rows[2 * p + 1][0]
-        A = sp.csr_array(t.A)[rows_A][:, cols]
-        C = sp.csr_array(t.C)[rows_C][:, cols]
+        A = take_rows(t.A, rows_A, position, cols.size)
+        C = take_rows(t.C, rows_C, position, cols.size)
         out.append(Task._trusted(A, t.b[rows_A], C, t.d[rows_C], t.name))
     return out
 

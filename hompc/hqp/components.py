@@ -21,7 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from hompc.backends.quadprog_backend import QuadprogBackend
-from hompc.hqp.held import as_csr, hold_scale
+from hompc.hqp.held import as_csr, hold_scale, take_rows
 from hompc.hqp.level_qp import LevelAnswer, _quadprog, full
 from hompc.qp import level_qp_arrays
 
@@ -65,7 +65,7 @@ def solve_sparse_level(w) -> LevelAnswer:
         dx = z if N is None else N @ z
         if not h:
             return LevelAnswer(z, tol, "closed form", dx=dx)
-        Cx_new = w.C_all[:h] @ (x + dx)
+        Cx_new = w.held(h) @ (x + dx)
         over = Cx_new > bound + tol * scale
         if over.any():
             rows = np.flatnonzero(over)
@@ -80,7 +80,7 @@ def solve_sparse_level(w) -> LevelAnswer:
     for _ in range(SPARSE_ROUNDS):
         z, labels = lv.round()
         dx = z if N is None else N @ z
-        add_h = ~lv.work_h & lv.movable & (held_x + w.C_all[:h] @ dx > bound + tol * scale)
+        add_h = ~lv.work_h & lv.movable & (held_x + w.held(h) @ dx > bound + tol * scale)
         add_c = ~lv.work_c & (own_x + C @ dx > d)
         if not (add_h.any() or add_c.any()):
             lv.remember(keys)
@@ -99,7 +99,7 @@ class _SparseLevel:
         self.w, self.M, self.res, self.tol, self.scale = w, M, res, tol, scale
         N, h = w.N, w.h
         self.base = _pattern(N, w.nz)  # which coordinates z belong together (one robot's block of N)
-        self.HN = sp.csr_array(w.C_all[:h] if N is None else w.C_all[:h] @ N)  # held rows in z
+        self.HN = sp.csr_array(w.held(h) if N is None else w.held(h) @ N)  # held rows in z
         self.CN = sp.csr_array(w.C if N is None else w.C @ N)  # the level's own rows in z
         # held rows that still touch a free variable (the drop test, once for the level)
         self.movable = w.still_touch(self.HN, w.row_norms()[:h])
@@ -114,7 +114,7 @@ class _SparseLevel:
     def round(self):
         """The level QP with the working rows, by components; ``(z, component label of each coordinate)``."""
         rows_h, rows_c = np.flatnonzero(self.work_h), np.flatnonzero(self.work_c)
-        HN, CN = self.HN[rows_h], self.CN[rows_c]
+        HN, CN = take_rows(self.HN, rows_h), take_rows(self.CN, rows_c)
         z, used = solve_components(
             self.w.i,
             self.M,
@@ -299,7 +299,7 @@ def _local_first(labels: np.ndarray, *pairs) -> None:
     for R, add in pairs:
         rows = np.flatnonzero(add)
         if rows.size:
-            sub = R[rows]
+            sub = take_rows(R, rows)
             counts = np.diff(sub.indptr)
             lab = labels[sub.indices]
             local = np.ones(rows.size, dtype=bool)

@@ -50,6 +50,30 @@ def as_csr(M) -> sp.csr_array:
     return M if type(M) is sp.csr_array else sp.csr_array(M)
 
 
+def take_rows(M, rows: np.ndarray, position: np.ndarray | None = None, width: int | None = None) -> sp.csr_array:
+    """``M[rows]`` as a ``csr_array``, gathered in one pass (scipy's row indexing, without its overhead).
+
+    With ``position`` (each column's new index, ``-1`` for a column left out) and ``width``
+    (the number of new columns), also the columns: ``M[rows][:, cols]``; entries in columns
+    left out are dropped. The result has the same entries in the same order as scipy's.
+    """
+    M = as_csr(M)
+    rows = np.asarray(rows, dtype=np.int64)
+    starts = M.indptr[rows]
+    counts = M.indptr[rows + 1] - starts
+    at = np.repeat(starts - np.cumsum(counts) + counts, counts) + np.arange(int(counts.sum()))
+    columns, data = M.indices[at], M.data[at]
+    if position is not None:
+        columns = position[columns]
+        inside = columns >= 0
+        if not inside.all():
+            counts = np.bincount(np.repeat(np.arange(rows.size), counts)[inside], minlength=rows.size)
+            columns, data = columns[inside], data[inside]
+    indptr = np.zeros(rows.size + 1, dtype=np.int64)
+    np.cumsum(counts, out=indptr[1:])
+    return sp.csr_array((data, columns, indptr), shape=(rows.size, M.shape[1] if width is None else width))
+
+
 def row_norms_sparse(M) -> np.ndarray:
     """``||m_i||`` of every row of a sparse matrix."""
     M = as_csr(M)

@@ -33,7 +33,7 @@ import scipy.sparse as sp
 
 from hompc.hqp import components
 from hompc.hqp.block import OneBlock
-from hompc.hqp.held import as_csr, priority_lost, row_norms_sparse
+from hompc.hqp.held import as_csr, priority_lost, row_norms_sparse, take_rows
 from hompc.hqp.level_qp import LevelAnswer
 
 __all__ = ["SparseBlock"]
@@ -68,15 +68,24 @@ class SparseBlock(OneBlock):
         self.steps: list[tuple] = []
         self._norms = None  # ||c|| of every stacked row, when first needed
         self._keys = None  # the warm start's key of every stacked row, when first needed
+        self._held: dict[int, sp.csr_array] = {}  # C_all[:h], cut once per h (held)
 
     solve_level_qp = components.solve_sparse_level
     """Eq. (8): :func:`hompc.hqp.components.solve_sparse_level`."""
+
+    def held(self, h: int) -> sp.csr_array:
+        """``C_all[:h]``: the rows held before level ``h``'s own, cut once (each round of a level reads them)."""
+        rows = self._held.get(h)
+        if rows is None:
+            rows = self._held[h] = self.C_all[:h]
+        return rows
 
     def touching(self, rows: np.ndarray) -> np.ndarray:
         """For held ``rows``: whether ``||c N|| > drop_tolerance ||c||`` (the row still touches a free variable)."""
         if rows.size == 0:
             return np.ones(0, dtype=bool)
-        CN = self.C_all[rows] if self.N is None else self.C_all[rows] @ self.N
+        C = take_rows(self.C_all, rows)
+        CN = C if self.N is None else C @ self.N
         return self.still_touch(CN, self.row_norms()[rows])
 
     def still_touch(self, CN, norms: np.ndarray) -> np.ndarray:
