@@ -235,7 +235,7 @@ class Task:
         values = task.__dict__  # frozen dataclass: fill the instance dict directly
         for key, value in (("A", A), ("b", b), ("C", C), ("d", d)):
             if type(value) is np.ndarray:
-                value.flags.writeable = False
+                value.setflags(write=False)
             else:
                 value = _freeze(value)
             values[key] = value

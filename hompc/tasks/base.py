@@ -384,7 +384,7 @@ def all_finite(arr) -> bool:
     then take the checking path, which is slower but still correct.
     """
     values = arr if type(arr) is np.ndarray else arr.data if sp.issparse(arr) else np.asarray(arr)
-    return math.isfinite(values.sum())
+    return math.isfinite(np.add.reduce(values, axis=None))
 
 
 def rows_task(name: str, n: int, *, A=None, b=None, C=None, d=None, fixed: bool = False) -> Task:
