@@ -65,3 +65,82 @@ def test_joining_a_partition_by_more_rows_equals_labelling_all_rows(seed):
     joined, direct = _join(_labels(first, nz), more), _labels(first + more, nz)
     pairs = set(zip(joined.tolist(), direct.tolist()))
     assert len(pairs) == len(set(joined.tolist())) == len(set(direct.tolist()))
+
+
+def _closed_form_by_every_component(M, res, sigma, tau):
+    """The closed form walking every component, the free columns one at a time (the layout
+    ``components_closed_form`` keeps while it handles the free columns all at once)."""
+    from hompc.hqp.components import _Parts
+
+    nz = M.shape[1]
+    z = np.zeros(nz)
+    labels = _labels([M], nz)
+    parts = _Parts(labels, np.arange(int(labels.max()) + 1))
+    rows, blocks = parts.split(M)
+    shapes: dict = {}
+    for c, block in enumerate(blocks):
+        shapes.setdefault(block.shape, []).append(c)
+    rows_V, cols_V, vals_V, rank, width = [], [], [], 0, 0
+    for (m_b, n_b), members in shapes.items():
+        cols = np.stack([parts.cols[c] for c in members])
+        if m_b == 0:
+            rows_V.append(cols.ravel())
+            cols_V.append(width + np.arange(cols.size))
+            vals_V.append(np.ones(cols.size))
+            width += cols.size
+            continue
+        Ms = np.stack([blocks[c] for c in members])
+        rs = np.stack([res[rows[c]] for c in members])
+        U, s, Vt = np.linalg.svd(Ms, full_matrices=True)
+        q = s.shape[1]
+        coef = (s / (s * s + sigma)) * np.einsum("bmq,bm->bq", U[:, :, :q], rs)
+        z[cols] = -np.einsum("bqz,bq->bz", Vt[:, :q, :], coef)
+        ranks = np.count_nonzero(s > tau, axis=1)
+        rank += int(ranks.sum())
+        for j in range(len(members)):
+            basis = Vt[j, ranks[j] :, :].T
+            f = basis.shape[1]
+            if f:
+                rows_V.append(np.repeat(cols[j], f))
+                cols_V.append(width + np.tile(np.arange(f), n_b))
+                vals_V.append(basis.ravel())
+                width += f
+    V = sp.csr_array((np.concatenate(vals_V), (np.concatenate(rows_V), np.concatenate(cols_V))), shape=(nz, width))
+    return z, V, rank
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_closed_form_by_components_handles_free_columns_at_once(seed):
+    """Free columns (no row touches them) interleaved with blocks of several shapes: the same z, V and
+    rank, entry for entry, as walking every component; and z is the dense regularised least squares."""
+    from hompc.hqp.components import components_closed_form
+
+    rng = np.random.default_rng(seed)
+    nz = int(rng.integers(4, 120))
+    blocks, r0 = [], 0
+    col = int(rng.integers(0, 3))
+    while col < nz - 1:
+        width = int(rng.integers(1, min(4, nz - col) + 1))
+        height = int(rng.integers(1, 4))
+        cols = np.arange(col, col + width)
+        for r in range(height):
+            blocks.append((np.full(width, r0 + r), cols, rng.standard_normal(width)))
+        r0 += height
+        col += width + int(rng.integers(0, 6))  # free columns between blocks
+    if seed % 5 == 0:  # a rank-deficient block: one row twice
+        rr, cc, vv = blocks[0]
+        blocks.append((np.full(cc.size, r0), cc, vv))
+        r0 += 1
+    rows, cols, vals = (np.concatenate(p) for p in zip(*blocks))
+    M = sp.csr_array((vals, (rows, cols)), shape=(r0, nz))
+    res = rng.standard_normal(r0)
+    z, (V, rank) = components_closed_form(M, res, 1e-6, 1e-6)
+    z_ref, V_ref, rank_ref = _closed_form_by_every_component(M, res, 1e-6, 1e-6)
+    assert rank == rank_ref
+    np.testing.assert_array_equal(z, z_ref)
+    assert V.shape == V_ref.shape
+    np.testing.assert_array_equal(V.toarray(), V_ref.toarray())
+    D = M.toarray()
+    np.testing.assert_allclose(z, -np.linalg.solve(D.T @ D + 1e-6 * np.eye(nz), D.T @ res), atol=1e-9)
+    np.testing.assert_allclose(D @ V.toarray(), 0.0, atol=1e-9)
+    np.testing.assert_allclose((V.T @ V).toarray(), np.eye(V.shape[1]), atol=1e-12)

@@ -329,22 +329,35 @@ def components_closed_form(M, res: np.ndarray, sigma: float, tau: float):
     if M.shape[0] == 0 or M.nnz == 0:
         return z, (sp.identity(nz, format="csr"), 0)
     labels = _labels([M], nz)
-    parts = _Parts(labels, np.arange(int(labels.max()) + 1))
+    K = int(labels.max()) + 1
+    touched = np.zeros(K, dtype=bool)
+    touched[labels[M.indices]] = True
+    # The components some row touches are cut into dense blocks; every other one is a single
+    # column that no row touches (z = 0, free), and they are handled all at once (a level of a
+    # large fleet touches a few robots: hundreds of free columns). The shapes are taken in the
+    # order their first component appears, the columns of V are laid out in that order.
+    wanted = np.flatnonzero(touched)
+    parts = _Parts(labels, wanted)
     rows, blocks = parts.split(M)
-    shapes: dict = {}
-    for c, block in enumerate(blocks):
-        shapes.setdefault(block.shape, []).append(c)
+    groups: dict = {}  # shape -> (first component, members: positions in `wanted`)
+    free = np.flatnonzero(~touched)
+    if free.size:
+        column_of = np.empty(K, dtype=np.int64)
+        column_of[labels] = np.arange(nz)  # a free component is one column
+        groups[(0, 1)] = (int(free[0]), column_of[free])
+    for j, block in enumerate(blocks):
+        groups.setdefault(block.shape, (int(wanted[j]), []))[1].append(j)
     rows_V, cols_V, vals_V = [], [], []
     rank = 0
     width = 0
-    for (m_b, n_b), members in shapes.items():
-        cols = np.stack([parts.cols[c] for c in members])
+    for (m_b, n_b), (_, members) in sorted(groups.items(), key=lambda item: item[1][0]):
         if m_b == 0:  # columns no row touches: z = 0, free
-            rows_V.append(cols.ravel())
-            cols_V.append(width + np.arange(cols.size))
-            vals_V.append(np.ones(cols.size))
-            width += cols.size
+            rows_V.append(members)
+            cols_V.append(width + np.arange(members.size))
+            vals_V.append(np.ones(members.size))
+            width += members.size
             continue
+        cols = np.stack([parts.cols[c] for c in members])
         Ms = np.stack([blocks[c] for c in members])
         rs = np.stack([res[rows[c]] for c in members])
         U, s, Vt = np.linalg.svd(Ms, full_matrices=True)
