@@ -99,8 +99,11 @@ class _SparseLevel:
         self.w, self.M, self.res, self.tol, self.scale = w, M, res, tol, scale
         N, h = w.N, w.h
         self.base = _pattern(N, w.nz)  # which coordinates z belong together (one robot's block of N)
-        self.HN = sp.csr_array(w.held(h) if N is None else w.held(h) @ N)  # held rows in z
-        self.CN = sp.csr_array(w.C if N is None else w.C @ N)  # the level's own rows in z
+        self.HN = as_csr(w.held(h) if N is None else w.held(h) @ N)  # held rows in z
+        if w.C.shape[0] == 0:  # a level of equalities (no product to form)
+            self.CN = sp.csr_array((0, w.nz))
+        else:
+            self.CN = as_csr(w.C if N is None else w.C @ N)  # the level's own rows in z
         # held rows that still touch a free variable (the drop test, once for the level)
         self.movable = w.still_touch(self.HN, w.row_norms()[:h])
         self.held_gap = w.bound_all[:h] + tol * scale - w.Cx_all[:h]
@@ -264,8 +267,11 @@ class _Parts:
 
     def split(self, X):
         """``(rows, blocks)``: per component, the row indices of ``X`` in it and their dense block."""
-        X = sp.csr_array(X)
+        X = as_csr(X)
         m, K = X.shape[0], self.width.size
+        if m == 0:
+            none = np.zeros(0, dtype=np.int64)
+            return [none] * K, [np.zeros((0, int(w))) for w in self.width]
         counts = np.diff(X.indptr)
         part = np.full(m, -1)
         has = counts > 0
