@@ -42,6 +42,42 @@ def test_labels_equal_a_union_find(seed):
     np.testing.assert_array_equal(_labels(mats, nz), _union_find(mats, nz))
 
 
+@pytest.mark.parametrize("seed", range(25))
+def test_label_propagation_numbers_as_scipy_does(seed):
+    """The propagation and scipy's connected components give the same labels, also with many rows per coordinate."""
+    from hompc.hqp.components import _labels_by_scipy
+
+    rng = np.random.default_rng(500 + seed)
+    nz = int(rng.integers(1, 300))
+    mats = []
+    for k in range(int(rng.integers(1, 4))):
+        m, density = int(rng.integers(0, 80)), float(rng.uniform(0, 0.08))
+        mats.append(sp.csr_array(sp.random(m, nz, density=density, random_state=seed + k)))
+    got, want = _labels(mats, nz), _labels_by_scipy(mats, nz)
+    assert got.dtype == want.dtype
+    np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("reverse", [False, True])
+@pytest.mark.parametrize("rounds", [1, None])
+def test_a_long_chain_is_labelled_as_one_component(reverse, rounds, monkeypatch):
+    """A chain of 3000 coordinates, one row per link, in either order: pointer jumping reaches
+    the fixed point within LABEL_ROUNDS; with one round allowed, scipy takes over, alike."""
+    import hompc.hqp.components as components
+
+    nz = 3000
+    link = np.arange(nz - 1)[::-1] if reverse else np.arange(nz - 1)
+    cols = np.stack([link, link + 1], axis=1).ravel()
+    M = sp.csr_array((np.ones(cols.size), (np.repeat(np.arange(nz - 1), 2), cols)), shape=(nz - 1, nz))
+    calls = []
+    by_scipy = components._labels_by_scipy
+    monkeypatch.setattr(components, "_labels_by_scipy", lambda *a: calls.append(1) or by_scipy(*a))
+    if rounds is not None:
+        monkeypatch.setattr(components, "LABEL_ROUNDS", rounds)
+    np.testing.assert_array_equal(components._labels([M], nz), np.zeros(nz, dtype=np.int32))
+    assert bool(calls) == (rounds is not None)
+
+
 def test_labels_without_rows_keep_every_coordinate_apart():
     np.testing.assert_array_equal(_labels([sp.csr_array((0, 5))], 5), np.arange(5))
     np.testing.assert_array_equal(_labels([sp.csr_array((3, 5))], 5), np.arange(5))

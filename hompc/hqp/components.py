@@ -213,14 +213,60 @@ def _pattern(N, nz: int):
     return sp.identity(nz, format="csr") if N is None else N
 
 
+LABEL_ROUNDS = 12
+"""Rounds of label propagation in :func:`_labels` before it leaves the graph to scipy's connected components."""
+
+
 def _labels(mats, nz: int) -> np.ndarray:
     """Connected components of the coordinates ``z`` that some row of ``mats`` joins, (nz,).
 
-    The graph is bipartite: one node per coordinate, one per row, and an edge from each row to
-    each of its columns. The stacked rows' CSR structure is that graph's adjacency as it is (no
-    sorting). Coordinates come first, so the labels number the components in the order of their
-    lowest coordinate.
+    Numbered in the order of their lowest coordinate. Each coordinate starts with its own
+    index as label; a round gives every row the least label of its columns, every column the
+    least label of its rows, then follows each label to the label of the coordinate it names
+    (pointer jumping). Labels only fall and always name a coordinate of the same component,
+    so at the fixed point each component carries its lowest coordinate. The rows of a level
+    join a few robots each: one to three rounds, a few numpy calls each, where scipy's
+    connected components cost three to five times as much in validation and a transpose. After
+    ``LABEL_ROUNDS`` rounds without a fixed point (a long chain) scipy's takes over
+    (:func:`_labels_by_scipy`, the same numbering).
     """
+    mats = [as_csr(M) for M in mats if M.shape[0]]
+    if not mats:
+        return np.arange(nz)
+    if len(mats) == 1:
+        cols, counts = mats[0].indices, np.diff(mats[0].indptr)
+    else:
+        cols = np.concatenate([M.indices for M in mats])
+        counts = np.concatenate([np.diff(M.indptr) for M in mats])
+    if not cols.size:
+        return np.arange(nz)
+    counts = counts[counts > 0]
+    starts = np.zeros(counts.size, dtype=np.int64)
+    np.cumsum(counts[:-1], out=starts[1:])
+    row_of = np.repeat(np.arange(counts.size), counts)  # the row of each entry
+    order = np.argsort(cols, kind="stable")  # the entries column by column
+    by_col = cols[order]
+    first = np.flatnonzero(np.concatenate(([True], by_col[1:] != by_col[:-1])))
+    touched = by_col[first]
+    lab = np.arange(nz)
+    for _ in range(LABEL_ROUNDS):
+        row_min = np.minimum.reduceat(lab[cols], starts)
+        col_min = np.minimum.reduceat(row_min[row_of][order], first)
+        new = lab.copy()
+        new[touched] = np.minimum(lab[touched], col_min)
+        new = new[new]
+        if np.array_equal(new, lab):
+            roots = lab == np.arange(nz)
+            return (np.cumsum(roots) - 1)[lab].astype(np.int32)
+        lab = new
+    return _labels_by_scipy(mats, nz)
+
+
+def _labels_by_scipy(mats, nz: int) -> np.ndarray:
+    """:func:`_labels` by scipy's connected components of the bipartite graph (one node per
+    coordinate, then one per row, an edge from each row to each of its columns: the stacked
+    rows' CSR structure as it is). Coordinates come first, so the components are numbered in
+    the order of their lowest coordinate."""
     from scipy.sparse.csgraph import connected_components
 
     mats = [as_csr(M) for M in mats if M.shape[0]]
