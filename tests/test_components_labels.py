@@ -53,7 +53,7 @@ def test_label_propagation_numbers_as_scipy_does(seed):
     for k in range(int(rng.integers(1, 4))):
         m, density = int(rng.integers(0, 80)), float(rng.uniform(0, 0.08))
         mats.append(sp.csr_array(sp.random(m, nz, density=density, random_state=seed + k)))
-    got, want = _labels(mats, nz), _labels_by_scipy(mats, nz)
+    got, want = _labels(mats, nz), _labels_by_scipy([(M.indices, M.indptr) for M in mats if M.shape[0]], nz)
     assert got.dtype == want.dtype
     np.testing.assert_array_equal(got, want)
 

@@ -230,14 +230,18 @@ def _labels(mats, nz: int) -> np.ndarray:
     ``LABEL_ROUNDS`` rounds without a fixed point (a long chain) scipy's takes over
     (:func:`_labels_by_scipy`, the same numbering).
     """
-    mats = [as_csr(M) for M in mats if M.shape[0]]
-    if not mats:
+    return _row_labels([(M.indices, M.indptr) for M in map(as_csr, mats) if M.shape[0]], nz)
+
+
+def _row_labels(rows, nz: int) -> np.ndarray:
+    """:func:`_labels` of rows given by their CSR structure only: ``(columns, indptr)`` pairs."""
+    if not rows:
         return np.arange(nz)
-    if len(mats) == 1:
-        cols, counts = mats[0].indices, np.diff(mats[0].indptr)
+    if len(rows) == 1:
+        cols, counts = rows[0][0][rows[0][1][0] : rows[0][1][-1]], np.diff(rows[0][1])
     else:
-        cols = np.concatenate([M.indices for M in mats])
-        counts = np.concatenate([np.diff(M.indptr) for M in mats])
+        cols = np.concatenate([c[p[0] : p[-1]] for c, p in rows])
+        counts = np.concatenate([np.diff(p) for _, p in rows])
     if not cols.size:
         return np.arange(nz)
     counts = counts[counts > 0]
@@ -259,22 +263,22 @@ def _labels(mats, nz: int) -> np.ndarray:
             roots = lab == np.arange(nz)
             return (np.cumsum(roots) - 1)[lab].astype(np.int32)
         lab = new
-    return _labels_by_scipy(mats, nz)
+    return _labels_by_scipy(rows, nz)
 
 
-def _labels_by_scipy(mats, nz: int) -> np.ndarray:
-    """:func:`_labels` by scipy's connected components of the bipartite graph (one node per
+def _labels_by_scipy(rows, nz: int) -> np.ndarray:
+    """:func:`_row_labels` by scipy's connected components of the bipartite graph (one node per
     coordinate, then one per row, an edge from each row to each of its columns: the stacked
     rows' CSR structure as it is). Coordinates come first, so the components are numbered in
     the order of their lowest coordinate."""
     from scipy.sparse.csgraph import connected_components
 
-    mats = [as_csr(M) for M in mats if M.shape[0]]
-    if not mats or not sum(M.nnz for M in mats):
+    rows = [(c[p[0] : p[-1]], p - p[0]) for c, p in rows]
+    if not rows or not sum(c.size for c, _ in rows):
         return np.arange(nz)
-    ends = np.cumsum([M.nnz for M in mats])
-    indptr = np.concatenate([np.zeros(nz + 1, dtype=np.int64)] + [M.indptr[1:] + e - M.nnz for M, e in zip(mats, ends)])
-    indices = np.concatenate([M.indices for M in mats])
+    ends = np.cumsum([c.size for c, _ in rows])
+    indptr = np.concatenate([np.zeros(nz + 1, dtype=np.int64)] + [p[1:] + e - c.size for (c, p), e in zip(rows, ends)])
+    indices = np.concatenate([c for c, _ in rows])
     n = indptr.size - 1
     graph = sp.csr_array((np.ones(indices.size), indices, indptr), shape=(n, n))
     return connected_components(graph, directed=False)[1][:nz]
@@ -287,8 +291,8 @@ def _join(labels: np.ndarray, rows) -> np.ndarray:
     parts. The same partition as :func:`_labels` of the rows that gave ``labels`` and ``rows`` together.
     """
     parts = int(labels.max()) + 1
-    mapped = [sp.csr_array((R.data, labels[R.indices], R.indptr), shape=(R.shape[0], parts)) for R in map(as_csr, rows)]
-    return _labels(mapped, parts)[labels]
+    mapped = [(labels[R.indices], R.indptr) for R in map(as_csr, rows) if R.shape[0]]
+    return _row_labels(mapped, parts)[labels]
 
 
 class _Parts:
@@ -427,11 +431,15 @@ def components_closed_form(M, res: np.ndarray, sigma: float, tau: float):
             cols_V.append(width + np.tile(np.arange(f), n_b))
             vals_V.append(basis.ravel())
             width += f
-    V = (
-        sp.csr_array((np.concatenate(vals_V), (np.concatenate(rows_V), np.concatenate(cols_V))), shape=(nz, width))
-        if rows_V
-        else sp.csr_array((nz, 0))
-    )
+    if not rows_V:
+        return z, (sp.csr_array((nz, 0)), rank)
+    # V in CSR directly: the entries by coordinate (a stable sort keeps each coordinate's columns
+    # increasing), what the COO constructor would make of them, without its conversions
+    r = np.concatenate(rows_V)
+    order = np.argsort(r, kind="stable")
+    indptr = np.zeros(nz + 1, dtype=np.int64)
+    np.cumsum(np.bincount(r, minlength=nz), out=indptr[1:])
+    V = sp.csr_array((np.concatenate(vals_V)[order], np.concatenate(cols_V)[order], indptr), shape=(nz, width))
     return z, (V, rank)
 
 
