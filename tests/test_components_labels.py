@@ -105,8 +105,9 @@ def test_joining_a_partition_by_more_rows_equals_labelling_all_rows(seed):
 
 def _closed_form_by_every_component(M, res, sigma, tau):
     """The closed form walking every component, the free columns one at a time (the layout
-    ``components_closed_form`` keeps while it handles the free columns all at once)."""
-    from hompc.hqp.components import _Parts
+    ``components_closed_form`` keeps while it handles the free columns all at once). Each group of
+    equal blocks is factored by the same ``_factor_blocks``: what is compared is the grouping and layout."""
+    from hompc.hqp.components import _factor_blocks, _Parts
 
     nz = M.shape[1]
     z = np.zeros(nz)
@@ -117,7 +118,7 @@ def _closed_form_by_every_component(M, res, sigma, tau):
     for c, block in enumerate(blocks):
         shapes.setdefault(block.shape, []).append(c)
     rows_V, cols_V, vals_V, rank, width = [], [], [], 0, 0
-    for (m_b, n_b), members in shapes.items():
+    for (m_b, _), members in shapes.items():
         cols = np.stack([parts.cols[c] for c in members])
         if m_b == 0:
             rows_V.append(cols.ravel())
@@ -127,20 +128,8 @@ def _closed_form_by_every_component(M, res, sigma, tau):
             continue
         Ms = np.stack([blocks[c] for c in members])
         rs = np.stack([res[rows[c]] for c in members])
-        U, s, Vt = np.linalg.svd(Ms, full_matrices=True)
-        q = s.shape[1]
-        coef = (s / (s * s + sigma)) * np.einsum("bmq,bm->bq", U[:, :, :q], rs)
-        z[cols] = -np.einsum("bqz,bq->bz", Vt[:, :q, :], coef)
-        ranks = np.count_nonzero(s > tau, axis=1)
-        rank += int(ranks.sum())
-        for j in range(len(members)):
-            basis = Vt[j, ranks[j] :, :].T
-            f = basis.shape[1]
-            if f:
-                rows_V.append(np.repeat(cols[j], f))
-                cols_V.append(width + np.tile(np.arange(f), n_b))
-                vals_V.append(basis.ravel())
-                width += f
+        r, width = _factor_blocks(Ms, rs, cols, sigma, tau, z, width, (rows_V, cols_V, vals_V))
+        rank += r
     V = sp.csr_array((np.concatenate(vals_V), (np.concatenate(rows_V), np.concatenate(cols_V))), shape=(nz, width))
     return z, V, rank
 

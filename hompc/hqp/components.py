@@ -238,7 +238,8 @@ def _row_labels(rows, nz: int) -> np.ndarray:
     if not rows:
         return np.arange(nz)
     if len(rows) == 1:
-        cols, counts = rows[0][0][rows[0][1][0] : rows[0][1][-1]], np.diff(rows[0][1])
+        ((c, p),) = rows
+        cols, counts = c[p[0] : p[-1]], np.diff(p)
     else:
         cols = np.concatenate([c[p[0] : p[-1]] for c, p in rows])
         counts = np.concatenate([np.diff(p) for _, p in rows])
@@ -406,7 +407,7 @@ def components_closed_form(M, res: np.ndarray, sigma: float, tau: float):
     rows_V, cols_V, vals_V = [], [], []
     rank = 0
     width = 0
-    for (m_b, n_b), (_, members) in sorted(groups.items(), key=lambda item: item[1][0]):
+    for (m_b, _), (_, members) in sorted(groups.items(), key=lambda item: item[1][0]):
         if m_b == 0:  # columns no row touches: z = 0, free
             rows_V.append(members)
             cols_V.append(width + np.arange(members.size))
@@ -416,21 +417,8 @@ def components_closed_form(M, res: np.ndarray, sigma: float, tau: float):
         cols = np.stack([parts.cols[c] for c in members])
         Ms = np.stack([blocks[c] for c in members])
         rs = np.stack([res[rows[c]] for c in members])
-        U, s, Vt = np.linalg.svd(Ms, full_matrices=True)
-        q = s.shape[1]
-        coef = (s / (s * s + sigma)) * np.einsum("bmq,bm->bq", U[:, :, :q], rs)
-        z[cols] = -np.einsum("bqz,bq->bz", Vt[:, :q, :], coef)
-        ranks = np.count_nonzero(s > tau, axis=1)
-        rank += int(ranks.sum())
-        for j in range(len(members)):
-            basis = Vt[j, ranks[j] :, :].T  # (n_b, n_b - r_j)
-            f = basis.shape[1]
-            if f == 0:
-                continue
-            rows_V.append(np.repeat(cols[j], f))
-            cols_V.append(width + np.tile(np.arange(f), n_b))
-            vals_V.append(basis.ravel())
-            width += f
+        r, width = _factor_blocks(Ms, rs, cols, sigma, tau, z, width, (rows_V, cols_V, vals_V))
+        rank += r
     if not rows_V:
         return z, (sp.csr_array((nz, 0)), rank)
     # V in CSR directly: the entries by coordinate (a stable sort keeps each coordinate's columns
@@ -441,6 +429,32 @@ def components_closed_form(M, res: np.ndarray, sigma: float, tau: float):
     np.cumsum(np.bincount(r, minlength=nz), out=indptr[1:])
     V = sp.csr_array((np.concatenate(vals_V)[order], np.concatenate(cols_V)[order], indptr), shape=(nz, width))
     return z, (V, rank)
+
+
+def _factor_blocks(Ms, rs, cols, sigma: float, tau: float, z: np.ndarray, width: int, entries) -> tuple[int, int]:
+    """The closed form and null space of a stack of equal-shape blocks ``Ms`` (B, m_b, n_b) of a level.
+
+    Writes each block's minimiser into ``z`` at its columns ``cols`` (B, n_b) and appends the
+    (row, column, value) entries of its null-space basis, columns from ``width`` on, to the
+    three lists ``entries``. Returns ``(the blocks' total rank, the next free column)``.
+    """
+    rows_V, cols_V, vals_V = entries
+    n_b = Ms.shape[2]
+    U, s, Vt = np.linalg.svd(Ms, full_matrices=True)
+    q = s.shape[1]
+    coef = (s / (s * s + sigma)) * np.einsum("bmq,bm->bq", U[:, :, :q], rs)
+    z[cols] = -np.einsum("bqz,bq->bz", Vt[:, :q, :], coef)
+    ranks = np.count_nonzero(s > tau, axis=1)
+    for j in range(Ms.shape[0]):
+        basis = Vt[j, ranks[j] :, :].T  # (n_b, n_b - r_j)
+        f = basis.shape[1]
+        if f == 0:
+            continue
+        rows_V.append(np.repeat(cols[j], f))
+        cols_V.append(width + np.tile(np.arange(f), n_b))
+        vals_V.append(basis.ravel())
+        width += f
+    return int(ranks.sum()), width
 
 
 SPARSE_QP_MIN_WORK = 1e7
