@@ -115,8 +115,11 @@ def test_the_reach_bound_keeps_fewer_rows_than_all_pairs_while_robots_are_apart(
 
 
 def test_swap_case_over_budget_is_reported_with_what_it_managed():
-    """A 40-robot run stopped after a few seconds comes back 'over budget' with the steps it finished."""
-    (rec,), steps = bench_swap(robots=[40], methods=["hierarchical"], budget_s=6.0, workers=1)
+    """A 100-robot run stopped after a few seconds comes back 'over budget' with the steps it finished.
+
+    (100 robots: a 40-robot run can finish all its steps within the budget on a fast machine.)
+    """
+    (rec,), steps = bench_swap(robots=[100], methods=["hierarchical"], budget_s=6.0, workers=1)
     assert rec["status"] == "over budget" and not rec["complete"]
     assert rec["steps"] < rec["steps_planned"]
     assert rec["elapsed_s"] < 20.0

@@ -386,3 +386,51 @@ def test_sparse_and_dense_rows_give_the_same_blocks(spec, copies, others, seed):
             for lg, lw in zip(g.levels, w.levels):
                 for a, b in zip(lg, lw):
                     assert a.shape == b.shape and np.array_equal(a, b)
+
+
+def test_levels_without_rows_in_a_block_are_recorded_without_being_solved(monkeypatch):
+    """A block skips the levels that have no rows in it (first, middle and last levels here);
+    the per-level record is the one of the whole problem solved level by level."""
+    from hompc.hqp.block import OneBlock
+
+    rng = np.random.default_rng(7)
+    n, width = 12, 4  # three blocks of four columns
+
+    def rows(block: int, m: int) -> np.ndarray:
+        M = np.zeros((m, n))
+        M[:, block * width : (block + 1) * width] = rng.normal(size=(m, width))
+        return M
+
+    def eq(*blocks, m=2):
+        A = np.vstack([rows(j, m) for j in blocks])
+        return {"A": A, "b": rng.normal(size=A.shape[0])}
+
+    def ineq(*blocks, m=3):
+        C = np.vstack([rows(j, m) for j in blocks])
+        return {"C": C, "d": rng.normal(size=C.shape[0]) - 1.0}
+
+    levels = [
+        Task(**eq(0, 1), name="first: blocks 0 and 1"),  # block 2 starts with an empty level
+        Task(**ineq(0), name="limits of block 0"),
+        Task(**eq(1, m=1), name="goal of block 1"),
+        Task(**eq(2), **ineq(0), name="goal of block 2, limits of block 0"),
+        Task(**eq(0, m=1), name="goal of block 0"),  # the last level: empty for blocks 1 and 2
+    ]
+    begun = []
+    real_begin = OneBlock.begin
+    monkeypatch.setattr(OneBlock, "begin", lambda self, i: (begun.append((int(self.cols[0]), i)), real_begin(self, i)))
+    split = solve_hierarchical(levels, split=True)
+    assert split.blocks == 3
+    assert sorted(begun) == [(0, 0), (0, 1), (0, 3), (0, 4), (4, 0), (4, 2), (8, 3)]
+    # every level through the full steps: the same record, bit for bit
+    monkeypatch.setattr(OneBlock, "skip_empty", lambda self, p: p)
+    full = solve_hierarchical(levels, split=True)
+    assert len(begun) == 7 + 3 * 5
+    for a, b in zip(split.levels, full.levels):
+        assert np.array_equal(a.x_global, b.x_global), a.name
+        fields = ("rank", "nullspace_dim", "held_rows", "dropped_rows", "hold_tolerance", "drift_bound", "solver")
+        assert [getattr(a, f) for f in fields] == [getattr(b, f) for f in fields], a.name
+    monkeypatch.undo()
+    split.check_priority()
+    # and the whole problem, not split (to round-off: its QPs hold other blocks' rows too)
+    assert level_disagreement(split, solve_hierarchical(levels, split=False)) <= 1e-6

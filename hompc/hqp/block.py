@@ -44,6 +44,7 @@ class OneBlock:
         self.x = np.zeros(self.nb)
         self.N = None  # identity until the first equality level
         self.off = list(accumulate((lev[2].shape[0] for lev in levels), initial=0))
+        self.empty = [lev[0].shape[0] == 0 and lev[2].shape[0] == 0 for lev in levels]
         total = self.off[-1]
         self.C_all = np.vstack([lev[2] for lev in levels]) if total else np.zeros((0, self.nb))
         self.drops: list = []  # row norms and drop limits, computed when first needed
@@ -54,6 +55,30 @@ class OneBlock:
         self.held_of: list[tuple[int, int, int]] = []  # (level, first row, end) of each held level
         self.eq_held: list[int] = []  # levels whose equalities N keeps
         self.steps: list[tuple] = []  # what each step may cost the higher levels (for settle)
+
+    def skip_empty(self, p: int) -> int:
+        """The first level from ``p`` on with rows in this block; the levels before it are recorded.
+
+        A level with neither equality nor inequality rows here solves nothing (``x_p = 0``),
+        holds nothing and keeps ``N``: its record is the current ``x`` and null-space dimension,
+        as the full steps would write it. The time spent is shared among those levels.
+        """
+        q, L = p, self.n_levels
+        while q < L and self.empty[q]:
+            q += 1
+        if q > p:
+            t0 = time.perf_counter()
+            out = self.out
+            if self.cols is None:
+                out.x_global[p:q] = self.x
+            else:
+                out.x_global[p:q, self.cols] = self.x
+            dim = self.nb if self.N is None else self.N.shape[1]
+            share = (time.perf_counter() - t0) / (q - p)
+            for i in range(p, q):
+                out.nullspace_dim[i] += dim
+                out.time[i] += share
+        return q
 
     def begin(self, i: int) -> None:
         """Level ``i``: its rows, and ``C x`` of every row in play at the current ``x``."""

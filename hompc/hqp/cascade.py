@@ -48,8 +48,12 @@ def cascade(work, start: int = 0) -> None:
     """Eqs. (4)-(13) from level ``start`` down.
 
     ``work`` is a :class:`~hompc.hqp.block.OneBlock` or a :class:`~hompc.hqp.stack.BlockStack`.
+    A level without rows in the block leaves ``x``, ``N`` and the held rows as they are: the
+    block records it as such and goes on (``skip_empty``; a fleet's block of one robot has no
+    rows in the other robots' goal levels).
     """
-    for p in range(start, work.n_levels):
+    p = work.skip_empty(start)
+    while p < work.n_levels:
         work.begin(p)  # the level's rows A_p, b_p, C_p, d_p
         if work.needs_qp():  # else x_p = 0, mu_p = 0 is the level's optimum
             answer = work.solve_level_qp()  # eq. (8), with (9)-(12)
@@ -62,6 +66,7 @@ def cascade(work, start: int = 0) -> None:
             for part in parts:
                 cascade(part, p + 1)
             return
+        p = work.skip_empty(p + 1)
     work.finish()
 
 
@@ -207,7 +212,8 @@ def solve_hierarchical(
             if sub is not None and (sparse is True or _sparse_enough(sub, sub[0].n)):
                 cascade(SparseBlock([(t.A, t.b, t.C, t.d) for t in sub], opts, out, group.cols[0]))
             elif group.size == 1:
-                cascade(OneBlock([tuple(a[0] for a in lev) for lev in group.levels], group.cols[0], opts, out))
+                levels = [(A[0], b[0], C[0], d[0]) for A, b, C, d in group.levels]  # the group's one block
+                cascade(OneBlock(levels, group.cols[0], opts, out))
             else:
                 cascade(BlockStack(group, np.arange(group.size), opts, out))
         n_blocks = blocks.n_blocks

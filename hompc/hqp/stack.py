@@ -101,6 +101,10 @@ class BlockStack:
         self.Hx_new = None  # held_C x at the new x, when check_held computed it
         self.eq_held, self.held_of = list(eq_held), list(held_of)  # (level, first row, end) of each held level
 
+    def skip_empty(self, p: int) -> int:
+        """A stack takes every level (its blocks have rows of the same shape in each): ``p``."""
+        return p
+
     def begin(self, i: int) -> None:
         """Level ``i``: the blocks' rows of it."""
         self.i = i
