@@ -63,21 +63,22 @@ class OneBlock:
         holds nothing and keeps ``N``: its record is the current ``x`` and null-space dimension,
         as the full steps would write it. The time spent is shared among those levels.
         """
-        q, L = p, self.n_levels
-        while q < L and self.empty[q]:
+        q, L, empty = p, self.n_levels, self.empty
+        if q >= L or not empty[q]:  # the common case: level p has rows here
+            return q
+        while q < L and empty[q]:
             q += 1
-        if q > p:
-            t0 = time.perf_counter()
-            out = self.out
-            if self.cols is None:
-                out.x_global[p:q] = self.x
-            else:
-                out.x_global[p:q, self.cols] = self.x
-            dim = self.nb if self.N is None else self.N.shape[1]
-            share = (time.perf_counter() - t0) / (q - p)
-            for i in range(p, q):
-                out.nullspace_dim[i] += dim
-                out.time[i] += share
+        t0 = time.perf_counter()
+        out = self.out
+        if self.cols is None:
+            out.x_global[p:q] = self.x
+        else:
+            out.x_global[p:q, self.cols] = self.x
+        dim = self.nb if self.N is None else self.N.shape[1]
+        share = (time.perf_counter() - t0) / (q - p)
+        for i in range(p, q):
+            out.nullspace_dim[i] += dim
+            out.time[i] += share
         return q
 
     def begin(self, i: int) -> None:

@@ -504,7 +504,7 @@ def solve_components(i, M, res, CN, gap, HN, held_gap, opts, memo=None, ids=None
     robots in a jam, and more than ``DAQP_MAX_VARIABLES`` variables); a large one sparse, by PIQP's
     sparse interior point, made exact by ``_piqp_polished``. A dense one with at least
     ``DAQP_MIN_VARIABLES`` variables goes to DAQP, its working set starting from the rows that
-    were active when it was last solved (:func:`_daqp_warm`), then to quadprog if DAQP refuses;
+    were active when it was last solved (``_daqp_warm``), then to quadprog if DAQP refuses;
     a smaller one to quadprog. If
     the solvers refuse, the full QP of that component goes through the backend with the retry
     ladder (:func:`hompc.hqp.level_qp.full`).
@@ -588,7 +588,7 @@ def _solve_big(i, M, res, CN, gap, HN, held_gap, opts, cols, z, used, memo, ids)
 
 
 DAQP_MIN_VARIABLES = 24
-"""A component QP with at least this many variables (``z`` and slacks) goes to DAQP first (:func:`_daqp_warm`).
+"""A component QP with at least this many variables (``z`` and slacks) goes to DAQP first (``_daqp_warm``).
 
 Measured on captured component QPs of the crowded steps (one core, AMD EPYC): cold, DAQP takes
 1.2-1.5 ms on 72 variables and 281-294 rows where quadprog takes 2.7-3.5 ms, and 5 ms on 108 and
@@ -619,10 +619,10 @@ def _daqp_from(Q, p, G, rhs, start: np.ndarray):
 
 
 def _daqp_warm(Q, p, G, rhs, memo, ids, own_rows, held_rows) -> np.ndarray | None:
-    """A component QP by :func:`_daqp_from`, its working set starting with the rows that had a positive
+    """A component QP by ``_daqp_from``, its working set starting with the rows that had a positive
     multiplier when they were last in a QP: an earlier round of the level, or the level's last call
     (the MPC's previous step; ``memo["active"]``, by the level's row ids, is seeded by
-    :meth:`_SparseLevel.warm_start`). If that start fails, a cold one; ``None`` if both do (quadprog
+    ``_SparseLevel.warm_start``). If that start fails, a cold one; ``None`` if both do (quadprog
     decides). Rows are those of eqs. (9)-(12): own rows, slack signs, held rows.
     """
     m, k = G.shape[0], own_rows.size
