@@ -358,7 +358,7 @@ class HOMPC:
         self._nominal_inputs = [np.tile(u, (nc, 1)) for u in self.initial_inputs]
         self.last_inputs: list[np.ndarray] = [u.copy() for u in self.initial_inputs]
         self.last_result: StepResult | None = None
-        self._warm: dict = {}  # the sparse steps' working and active rows from the last step (warm start)
+        self._warm: dict = {}  # the sparse steps' working rows from the last step (warm start)
 
     # -- one step --------------------------------------------------------------------
     def linearise(self, states, time: float = 0.0) -> LinearisationPoint:

@@ -201,65 +201,8 @@ def test_components_fall_back_to_the_backend_with_the_same_optimum(monkeypatch):
     monkeypatch.setattr(components, "_piqp_sparse", lambda *args: None)
     monkeypatch.setattr(components, "_full_qp", counting)
     monkeypatch.setattr(components, "SPARSE_QP_MIN_WORK", 1e6)  # the jam's big components count as large
-    monkeypatch.setattr(components, "DAQP_MAX_VARIABLES", 0)  # (and none is DAQP's)
     sparse = solve_hierarchical(hierarchy, sparse=True, backend=Wrapped())
     sparse.check_priority()
     assert _per_level_gap(sparse, dense) <= 1e-6
     assert max(work) >= components.SPARSE_QP_MIN_WORK, "no large component went to the backend"
     assert min(work) < components.SPARSE_QP_MIN_WORK, "no small component went to the backend"
-
-
-def _random_qp(rng, n: int, m: int):
-    """A strictly convex QP ``1/2 xi^T Q xi + p^T xi``, ``G xi <= rhs`` with many active rows at its optimum."""
-    A = rng.normal(size=(n, n))
-    Q = A.T @ A + 1e-3 * np.eye(n)
-    G = rng.normal(size=(m, n))
-    rhs = rng.uniform(0.0, 0.1, size=m)  # xi = 0 is feasible
-    p = -Q @ rng.normal(size=n) * 10  # the unconstrained optimum lies far outside
-    return Q, p, G, rhs
-
-
-@pytest.mark.parametrize("seed", range(6))
-def test_daqp_from_any_working_set_gives_quadprog_optimum(seed):
-    """The DAQP path of a component QP: cold, warm from the rows it found active, and warm from a wrong
-    working set (rows that are not active, more rows than variables), each gives quadprog's optimum."""
-    import quadprog
-
-    from hompc.hqp.components import _daqp_warm
-
-    rng = np.random.default_rng(seed)
-    n, m = 30, 90
-    Q, p, G, rhs = _random_qp(rng, n, m)
-    exact = quadprog.solve_qp(Q, -p, -G.T, -rhs, 0)[0]
-    assert np.count_nonzero(G @ exact > rhs - 1e-9) >= 5  # a constrained optimum
-    ids = (np.zeros(0, dtype=np.int64), np.arange(m))
-    memo: dict = {}
-    cold = _daqp_warm(Q, p, G, rhs, memo, ids, np.zeros(0, dtype=np.int64), np.arange(m))
-    found = memo["active"][1]
-    assert sum(found.values()) >= 5
-    warm = _daqp_warm(Q, p, G, rhs, memo, ids, np.zeros(0, dtype=np.int64), np.arange(m))
-    wrong = {"active": ({}, dict.fromkeys(rng.choice(m, size=n + 10, replace=False).tolist(), 1))}
-    bad_start = _daqp_warm(Q, p, G, rhs, wrong, ids, np.zeros(0, dtype=np.int64), np.arange(m))
-    for xi in (cold, warm, bad_start):
-        assert xi is not None
-        np.testing.assert_allclose(xi, exact, rtol=1e-8, atol=1e-8 * np.abs(exact).max())
-
-
-def test_components_fall_back_to_quadprog_when_daqp_refuses(monkeypatch):
-    """A component QP that DAQP does not solve to its checks goes to quadprog: the dense steps' optimum."""
-    import hompc.hqp.components as components
-
-    hierarchy = _jam()
-    dense = solve_hierarchical(hierarchy, sparse=False)
-    daqp_used = solve_hierarchical(hierarchy, sparse=True)
-    assert any("daqp" in rep.solver for rep in daqp_used.levels), "no component went to DAQP"
-    assert _per_level_gap(daqp_used, dense) <= 1e-6
-
-    def refuses(H, f, A, bupper, blower, sense, **kwargs):
-        return np.zeros(H.shape[0]), 0.0, -2, {"lam": np.zeros(A.shape[0])}  # DAQP's "cycling"
-
-    monkeypatch.setattr(components.daqp, "solve", refuses)
-    fallback = solve_hierarchical(hierarchy, sparse=True)
-    fallback.check_priority()
-    assert not any("daqp" in rep.solver for rep in fallback.levels)
-    assert _per_level_gap(fallback, dense) <= 1e-6

@@ -142,9 +142,8 @@ def solve_hierarchical(
         warm: a dict the caller keeps from one call to the next (an MPC keeps one per
             controller; :class:`hompc.HOMPC` does). The sparse steps remember in it each
             level's final working rows and start the next call's working sets with the rows
-            of the same pattern (:func:`hompc.hqp.components.row_keys`), and the rows that were
-            active, where DAQP's working sets start. Only the order in which rows join and
-            where the active-set solver starts change, not the optimum. ``None``: start cold.
+            of the same pattern (:func:`hompc.hqp.components.row_keys`). Only the order in
+            which rows join changes, not the optimum. ``None``: start cold.
         violation_tolerance: a level of inequalities only (no equality rows) whose rows
             ``x_bar`` violates by at most ``violation_tolerance * max(1, |d|)`` each needs no
             QP: ``x_p = 0``, and its rows are held where ``x_bar`` leaves them (eq. 13 holds

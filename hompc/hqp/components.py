@@ -7,10 +7,9 @@ generation), with every piece split into the independent components of the rows 
 * :func:`components_closed_form`: the closed form and null space of an equality level, by the
   independent blocks of ``A_p N_{p-1}`` (a dense SVD each, equal shapes batched);
 * :func:`solve_components`: the QP of a working set of rows, by the components that no row of
-  the set couples: most dense (eqs. 9-12 by :func:`hompc.qp.level_qp_arrays`; quadprog, or DAQP
-  warm-started from the rows active when the component was last solved), the large ones (many
-  robots in a jam) sparse, PIQP naming the active rows and one sparse KKT solve on them making
-  the answer exact (``_piqp_polished``).
+  the set couples: most dense (eqs. 9-12 by :func:`hompc.qp.level_qp_arrays`, quadprog), the
+  large ones (many robots in a jam) sparse, PIQP naming the active rows and one sparse KKT solve
+  on them making the answer exact (``_piqp_polished``).
 
 Across MPC steps each level remembers its final working rows by :func:`row_keys` (a warm
 start; ``warm`` of :func:`hompc.solve_hierarchical`).
@@ -18,7 +17,6 @@ start; ``warm`` of :func:`hompc.solve_hierarchical`).
 
 from __future__ import annotations
 
-import daqp
 import numpy as np
 import scipy.sparse as sp
 
@@ -161,11 +159,6 @@ class _SparseLevel:
             seen = np.isin(keys, last)
             self.work_h |= seen[: w.h] & self.movable
             self.work_c |= seen[w.h :]
-        active = warm.get(("active", w.i))
-        if active is not None and active.size:  # DAQP's first working sets (see _daqp_warm)
-            on = np.flatnonzero(np.isin(keys, active))
-            held, own = on[on < w.h], on[on >= w.h] - w.h
-            self.memo["active"] = (dict.fromkeys(own.tolist(), 1), dict.fromkeys(held.tolist(), 1))
         return keys
 
     def remember(self, keys) -> None:
@@ -179,11 +172,7 @@ class _SparseLevel:
         """
         if keys is None:
             return
-        w = self.w
-        w.opts.warm[w.i] = keys[np.concatenate([self.work_h, self.work_c])]
-        own, held = self.memo.get("active", ({}, {}))
-        on = [r for r, a in held.items() if a] + [w.h + r for r, a in own.items() if a]
-        w.opts.warm[("active", w.i)] = keys[np.asarray(on, dtype=np.int64)]
+        self.w.opts.warm[self.w.i] = keys[np.concatenate([self.work_h, self.work_c])]
 
     def add(self, add_h, add_c, labels) -> None:
         """Grow the working sets: violated rows inside one component first."""
@@ -498,14 +487,11 @@ def solve_components(i, M, res, CN, gap, HN, held_gap, opts, memo=None, ids=None
 
     ``min 1/2 ||M z + res||^2 + sigma/2 ||z||^2 + 1/2 ||mu||^2`` s.t. ``CN z - mu <= gap``,
     ``mu >= 0``, ``HN z <= held_gap``. Coordinates that no row couples are separate QPs. Each
-    is eqs. (9)-(12) by :func:`hompc.qp.level_qp_arrays`: a component dense, with all of its rows,
-    unless it is large (``n^2 m`` for ``n`` variables and ``m`` rows at least
+    is eqs. (9)-(12) by :func:`hompc.qp.level_qp_arrays`: a component dense, by quadprog with
+    all of its rows, unless it is large (``n^2 m`` for ``n`` variables and ``m`` rows at least
     ``SPARSE_QP_MIN_WORK``, or ``SPARSE_QP_ROW_HEAVY_WORK`` with many rows per variable: many
-    robots in a jam, and more than ``DAQP_MAX_VARIABLES`` variables); a large one sparse, by PIQP's
-    sparse interior point, made exact by ``_piqp_polished``. A dense one with at least
-    ``DAQP_MIN_VARIABLES`` variables goes to DAQP, its working set starting from the rows that
-    were active when it was last solved (``_daqp_warm``), then to quadprog if DAQP refuses;
-    a smaller one to quadprog. If
+    robots in a jam); a large one sparse, by PIQP's sparse interior point, made exact by
+    ``_piqp_polished``. If
     the solvers refuse, the full QP of that component goes through the backend with the retry
     ladder (:func:`hompc.hqp.level_qp.full`).
 
@@ -525,7 +511,7 @@ def solve_components(i, M, res, CN, gap, HN, held_gap, opts, memo=None, ids=None
     rows = 2 * own + _per_component(labels, sizes.size, HN)  # CN z - mu <= gap, mu >= 0, held rows
     work = variables.astype(float) ** 2 * rows
     heavy = rows > SPARSE_QP_ROW_HEAVY * variables
-    large = (work >= np.where(heavy, SPARSE_QP_ROW_HEAVY_WORK, SPARSE_QP_MIN_WORK)) & (variables > DAQP_MAX_VARIABLES)
+    large = work >= np.where(heavy, SPARSE_QP_ROW_HEAVY_WORK, SPARSE_QP_MIN_WORK)
     for c in np.flatnonzero(moving & large):
         cols = np.flatnonzero(labels == c)
         _solve_big(i, M, res, CN, gap, HN, held_gap, opts, cols, z, used, memo, ids)
@@ -585,66 +571,6 @@ def _solve_big(i, M, res, CN, gap, HN, held_gap, opts, cols, z, used, memo, ids)
     else:
         zc, solver = _full_qp(i, Mc.toarray(), res[rm], Cc.toarray(), gap[rc], Hc.toarray(), held_gap[rh], opts)
     _keep(z, cols, zc, used, solver, memo, key)
-
-
-DAQP_MIN_VARIABLES = 24
-"""A component QP with at least this many variables (``z`` and slacks) goes to DAQP first (``_daqp_warm``).
-
-Measured on captured component QPs of the crowded steps (one core, AMD EPYC): cold, DAQP takes
-1.2-1.5 ms on 72 variables and 281-294 rows where quadprog takes 2.7-3.5 ms, and 5 ms on 108 and
-440 where PIQP with its KKT polish takes 6.4-6.8 ms. Warm-started from the rows that were active one
-round before, 13-17 iterations and 0.4 ms instead of 190 iterations. Below 24 variables both
-take tens of microseconds."""
-
-DAQP_MAX_VARIABLES = 160
-"""... and with at most this many, even when ``SPARSE_QP_MIN_WORK`` would send it to PIQP: DAQP is
-dense, and on the largest components of the 100-robot jam (several hundred variables) PIQP's
-sparse factorisation wins (one captured step: 378 ms with PIQP against 517 ms with DAQP for all)."""
-
-
-def _daqp_from(Q, p, G, rhs, start: np.ndarray):
-    """DAQP (dual active set, dense) on ``min 1/2 xi^T Q xi + p^T xi`` s.t. ``G xi <= rhs``, its working
-    set starting with the rows ``start`` (boolean): ``(xi, multipliers)`` if DAQP reports the optimum
-    and every row holds on it to ``1e-9`` (relative to ``max(1, |rhs|)``, as held rows are held), else
-    ``None``. Only the start differs from a cold start, not the optimum."""
-    m = G.shape[0]
-    xi, _f, flag, info = daqp.solve(
-        Q, p, G, rhs, np.full(m, -1e30), start.astype(np.int32), primal_tol=1e-10, dual_tol=1e-12, eps_prox=0.0
-    )
-    if flag != 1 or not np.isfinite(xi).all():
-        return None
-    if m and np.max(G @ xi - rhs) > 1e-9 * max(1.0, float(np.max(np.abs(rhs)))):
-        return None
-    return xi, np.asarray(info["lam"])
-
-
-def _daqp_warm(Q, p, G, rhs, memo, ids, own_rows, held_rows) -> np.ndarray | None:
-    """A component QP by ``_daqp_from``, its working set starting with the rows that had a positive
-    multiplier when they were last in a QP: an earlier round of the level, or the level's last call
-    (the MPC's previous step; ``memo["active"]``, by the level's row ids, is seeded by
-    ``_SparseLevel.warm_start``). If that start fails, a cold one; ``None`` if both do (quadprog
-    decides). Rows are those of eqs. (9)-(12): own rows, slack signs, held rows.
-    """
-    m, k = G.shape[0], own_rows.size
-    start = np.zeros(m, dtype=bool)
-    active = None
-    if memo is not None and ids is not None:
-        own_ids, held_ids = ids[0][own_rows].tolist(), ids[1][held_rows].tolist()
-        active = memo.setdefault("active", ({}, {}))
-        if active[0] or active[1]:
-            start[:k] = [active[0].get(r, 0) for r in own_ids]
-            start[2 * k :] = [active[1].get(r, 0) for r in held_ids]
-    found = _daqp_from(Q, p, G, rhs, start)
-    if found is None and start.any():
-        found = _daqp_from(Q, p, G, rhs, np.zeros(m, dtype=bool))
-    if found is None:
-        return None
-    xi, lam = found
-    if active is not None:
-        on = (lam > 0).astype(int).tolist()
-        active[0].update(zip(own_ids, on[:k]))
-        active[1].update(zip(held_ids, on[2 * k :]))
-    return xi
 
 
 def _memo_key(memo, ids, cols: np.ndarray, own_rows: np.ndarray, held_rows: np.ndarray):
@@ -860,13 +786,9 @@ def _solve_small(i, M, res, CN, gap, HN, held_gap, opts, z, used, memo, ids, par
         Q, p, G, rhs = level_qp_arrays(
             blocks_m[c], res[rm], blocks_c[c], gap[rc], blocks_h[c], held_gap[rh], opts.sigma
         )
-        xi = None
-        if by_quadprog and G.shape[0] and Q.shape[0] >= DAQP_MIN_VARIABLES:
-            xi, solver = _daqp_warm(Q, p, G, rhs, memo, ids, rc, rh), "daqp"
-        if xi is None and by_quadprog:
-            xi, solver = _quadprog(0.5 * (Q + Q.T), p, G, rhs), "quadprog"
+        xi = _quadprog(0.5 * (Q + Q.T), p, G, rhs) if by_quadprog else None
         if xi is not None and np.isfinite(xi).all():
-            zc = xi[:nb]
+            zc, solver = xi[:nb], "quadprog"
         else:
             zc, solver = _full_qp(i, blocks_m[c], res[rm], blocks_c[c], gap[rc], blocks_h[c], held_gap[rh], opts)
         _keep(z, cols, zc, used, solver, memo, key)
