@@ -8,6 +8,14 @@ The solver layer avoids that trap by holding higher-priority inequalities with
 a small positive tolerance and dropping rows that touch no free variable.
 
 Capabilities: dense only; no warm start; equality constraints via ``meq``.
+
+Known limitation: quadprog has no iteration limit, and on a degenerate QP (more rows active at
+the optimum than have a positive multiplier) whose rows differ in length its active set can
+cycle without end. Seen once (2026-12-24), not on any committed run: an 18-variable level QP of a
+200-robot circle swap with 37 held rows, 17 active of which 2 had zero multipliers, row norms
+0.07 to 1.4, ran for over ten minutes. The same rows scaled to unit length take 20 iterations,
+and DAQP takes 22. Scaling every call would move every answer at the level of round-off
+magnified by ``sigma``, so it waits for new golden references (``tests/golden``).
 """
 
 from __future__ import annotations
