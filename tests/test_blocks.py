@@ -389,8 +389,8 @@ def test_sparse_and_dense_rows_give_the_same_blocks(spec, copies, others, seed):
 
 
 def test_levels_without_rows_in_a_block_are_recorded_without_being_solved(monkeypatch):
-    """A block skips the levels that have no rows in it (first, middle and last levels here);
-    the per-level record is the one of the whole problem solved level by level."""
+    """A block skips the levels that have no rows in it (first, middle and last levels here); the
+    per-level record is the one the full steps write, bit for bit (and the whole problem's, to round-off)."""
     from hompc.hqp.block import OneBlock
 
     rng = np.random.default_rng(7)

@@ -30,6 +30,11 @@ from hompc.hqp.held import HeldProducts, drop_test, hold_scale, priority_lost, r
 from hompc.hqp.level_qp import LevelAnswer
 
 
+def _without_rows(levels) -> list[bool]:
+    """Per level ``(A, b, C, d)``: whether it has neither equality nor inequality rows (``skip_empty``)."""
+    return [lev[0].shape[0] == 0 and lev[2].shape[0] == 0 for lev in levels]
+
+
 class OneBlock:
     """Eqs. (4)-(13) on one block; ``cols`` are its global columns (``None``: the whole ``x``).
 
@@ -44,7 +49,7 @@ class OneBlock:
         self.x = np.zeros(self.nb)
         self.N = None  # identity until the first equality level
         self.off = list(accumulate((lev[2].shape[0] for lev in levels), initial=0))
-        self.empty = [lev[0].shape[0] == 0 and lev[2].shape[0] == 0 for lev in levels]
+        self.empty = _without_rows(levels)
         total = self.off[-1]
         self.C_all = np.vstack([lev[2] for lev in levels]) if total else np.zeros((0, self.nb))
         self.drops: list = []  # row norms and drop limits, computed when first needed

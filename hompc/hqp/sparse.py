@@ -32,7 +32,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from hompc.hqp import components
-from hompc.hqp.block import OneBlock
+from hompc.hqp.block import OneBlock, _without_rows
 from hompc.hqp.held import as_csr, priority_lost, row_norms_sparse, take_rows
 from hompc.hqp.level_qp import LevelAnswer
 
@@ -58,7 +58,7 @@ class SparseBlock(OneBlock):
         self.off = [0]
         for lev in self.levels:
             self.off.append(self.off[-1] + lev[2].shape[0])
-        self.empty = [lev[0].shape[0] == 0 and lev[2].shape[0] == 0 for lev in self.levels]
+        self.empty = _without_rows(self.levels)
         total = self.off[-1]
         self.C_all = as_csr(sp.vstack([lev[2] for lev in self.levels], format="csr"))
         self.Cx_all = np.zeros(total)  # C x at the current x for the first `valid` rows
