@@ -4,11 +4,13 @@ Checked against quadprog's dense active set on random strictly convex QPs, on de
 (more active rows than variables), and on a wrong face, which the check must refuse.
 """
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from hompc.hqp.components import _kkt_polish, _piqp_polished
+from hompc.hqp.components import KKT_TIGHT, _kkt_face, _kkt_polish, _piqp_polished
 from hompc.hqp.level_qp import _quadprog
 
 
@@ -62,12 +64,42 @@ def test_a_degenerate_vertex_is_solved_by_the_kkt_step():
 
 
 def test_a_wrong_face_is_refused():
-    """Multipliers that put an inactive row on the face give a point that is not optimal: refused."""
+    """A face with an inactive row on it gives a point that is not optimal: refused. From the same
+    wrong multipliers the polish still ends at the optimum, by the rows tight at its start."""
     Q, p, G, rhs = _random_qp(5)
+    G = sp.csr_array(G)
     exact = _quadprog(Q.toarray(), p, G.toarray(), rhs)
     slack = rhs - G @ exact
     inactive = int(np.argmax(slack))
     assert slack[inactive] > 1e-3
+    wrong = np.zeros(G.shape[0], dtype=bool)
+    wrong[inactive] = True  # the face minimiser moves onto this row, away from the optimum
+    out, _ = _kkt_face(Q, p, G, rhs, wrong, exact, 1e-6)
+    assert out is None
     lam = np.zeros(G.shape[0])
-    lam[inactive] = 1.0  # claims the row is active: the face minimiser moves onto it
-    assert _kkt_polish(Q, p, sp.csr_array(G), rhs, exact, lam, 1e-6) is None
+    lam[inactive] = 1.0  # multipliers that name only the wrong row
+    tight = slack <= KKT_TIGHT[0] * np.maximum(1.0, np.abs(rhs))
+    assert tight.any() and not tight[inactive]
+    xi = _kkt_polish(Q, p, G, rhs, exact, lam, 1e-6)
+    assert xi is not None
+    np.testing.assert_allclose(xi, exact, rtol=0, atol=1e-8 * max(1.0, np.abs(exact).max()))
+
+
+def _captured_jam_qp():
+    """A component QP captured from a crowded step of the 40-robot omni swap: 108 variables, 439
+    rows, 118 of them tight at the optimum (a degenerate vertex)."""
+    f = np.load(Path(__file__).parent / "data" / "degenerate_jam_qp.npz")
+    Q = sp.csr_array((f["Q_data"], f["Q_indices"], f["Q_indptr"]), shape=tuple(f["Q_shape"]))
+    G = sp.csr_array((f["G_data"], f["G_indices"], f["G_indptr"]), shape=tuple(f["G_shape"]))
+    return Q, f["p"], G, f["rhs"], float(f["floor"])
+
+
+def test_a_captured_degenerate_jam_is_solved_by_the_kkt_step():
+    """Where it was captured (AMD EPYC), the faces from PIQP's multipliers failed on this QP and
+    quadprog polished; the face of the rows PIQP leaves tight is taken instead, and it is the optimum."""
+    Q, p, G, rhs, floor = _captured_jam_qp()
+    exact = _quadprog(Q.toarray(), p, G.toarray(), rhs)
+    xi, solver = _piqp_polished(Q, p, G, rhs, floor=floor)
+    assert solver == "piqp (sparse) + KKT"
+    assert np.max((G @ xi - rhs) / np.maximum(1.0, np.abs(rhs))) <= 1e-9
+    np.testing.assert_allclose(xi, exact, rtol=0, atol=1e-8 * max(1.0, np.abs(exact).max()))

@@ -641,6 +641,9 @@ KKT_HOLD = 1e-9
 KKT_NEAR = 1e-6
 """How far (relative) a face's minimiser may lie from the optimum by its multipliers' bound, or from PIQP's answer."""
 
+KKT_TIGHT = (1e-9, 1e-8)
+"""Slacks (relative to ``max(1, |rhs|)``): the rows PIQP's answer leaves within one make a last face to try."""
+
 
 def _kkt_polish(Q, p, G, rhs, xi: np.ndarray, lam: np.ndarray, floor: float) -> np.ndarray | None:
     """The minimiser of ``1/2 xi^T Q xi + p^T xi`` with the rows ``W`` of ``G xi <= rhs`` active.
@@ -650,6 +653,17 @@ def _kkt_polish(Q, p, G, rhs, xi: np.ndarray, lam: np.ndarray, floor: float) -> 
     is about zero) and ``1e-6`` of the largest multiplier. Rows the face's minimiser violates
     join ``W`` and the face is solved again (``KKT_TRIES`` times); if that fails, the rows with a
     smaller multiplier (weakly active: both about zero) join and the search starts once more.
+    The last starts are the rows that PIQP's answer leaves within a slack of ``KKT_TIGHT``
+    (``1e-9``, then ``1e-8``) of their bounds, whatever their multipliers: at a degenerate vertex
+    an interior point spreads the multipliers over all tight rows, so a row the optimum needs can
+    carry less than ``1e-6`` of the largest one (the first start misses it), while the second
+    start's extra rows make the face inconsistent by more than ``KKT_HOLD``. The smaller slack
+    comes first: a row ``1e-8`` from its bound at PIQP's answer may be ``1e-9`` from it at the
+    optimum, and holding it as an equality then moves the face off the optimum by more than
+    ``KKT_HOLD``. Seen in the 100-robot omni swap: jams of 378-504 variables and 1,600-2,300
+    rows, 400-520 of them tight at the optimum, whose first two starts failed: with quadprog
+    deciding, the polish took 110-255 ms; with the tight rows' faces it takes 12-24 ms (PIQP
+    included), within 4e-9 (relative) of quadprog's optimum of the whole QP.
 
     The answer ``x`` is returned only if every row holds on it (``KKT_HOLD``, relative) and
     either of:
@@ -672,7 +686,12 @@ def _kkt_polish(Q, p, G, rhs, xi: np.ndarray, lam: np.ndarray, floor: float) -> 
     top = max(1.0, float(lam.max()))
     strong = lam > np.maximum(slack, 1e-6 * top)
     weak = lam > np.maximum(slack, 1e-12 * top)
-    for W in (strong, weak) if (weak & ~strong).any() else (strong,):
+    scale = np.maximum(1.0, np.abs(rhs))
+    starts = [strong]
+    for W in [weak] + [slack <= t * scale for t in KKT_TIGHT]:
+        if not any(np.array_equal(W, S) for S in starts):
+            starts.append(W)
+    for W in starts:
         W = W.copy()
         for _ in range(KKT_TRIES):
             out, over = _kkt_face(Q, p, G, rhs, W, xi, floor)
