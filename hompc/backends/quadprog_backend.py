@@ -11,11 +11,13 @@ Capabilities: dense only; no warm start; equality constraints via ``meq``.
 
 Known limitation: quadprog has no iteration limit, and on a degenerate QP (more rows active at
 the optimum than have a positive multiplier) whose rows differ in length its active set can
-cycle without end. Seen once (2026-12-24), not on any committed run: an 18-variable level QP of a
-200-robot circle swap with 37 held rows, 17 active of which 2 had zero multipliers, row norms
-0.07 to 1.4, ran for over ten minutes. The same rows scaled to unit length take 20 iterations,
-and DAQP takes 22. Scaling every call would move every answer at the level of round-off
-magnified by ``sigma``, so it waits for new golden references (``tests/golden``).
+cycle without end. Seen twice on circle swaps (2026-12-24), each on a trajectory that a solver
+change had moved: an 18-variable level QP of the 200-robot omni swap (37 held rows, row norms
+0.07 to 1.4) ran for over ten minutes, and a 72-variable one of the 50-robot mixed swap (63 rows,
+norms 0.05 to 1.4) for over twenty. With the rows scaled to unit length they take 20 and 25
+iterations (0.6 ms), so every call here scales them (:func:`unit_rows`); scaling by powers of two
+does not help, since it leaves quadprog's arithmetic exactly as it was. This is not a proof that
+no QP can cycle: a hang would still be quadprog's, inside one call.
 """
 
 from __future__ import annotations
@@ -27,8 +29,21 @@ from hompc.backends import QPFailure, QPInfeasible
 from hompc.qp import LevelProblem, WeightedProblem, level_qp_matrices, weighted_qp_matrices
 
 
+def unit_rows(C: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The rows ``C xi <= d`` (or ``=``) scaled to unit length: the same constraints, for quadprog.
+
+    quadprog has no iteration limit, and on degenerate QPs whose rows differ in length its
+    active set has cycled without end (see the module docstring). Scaled rows take it along
+    another path of round-off; rows of zero length stay as they are.
+    """
+    norms = np.sqrt(np.einsum("ij,ij->i", C, C))
+    scale = np.ones_like(norms)
+    np.divide(1.0, norms, out=scale, where=norms > 0)
+    return C * scale[:, None], d * scale
+
+
 def solve_dense_qp(Q, p, G, h, E=None, f=None) -> np.ndarray:
-    """``argmin 1/2 xi^T Q xi + p^T xi`` s.t. ``G xi <= h``, ``E xi = f``.
+    """``argmin 1/2 xi^T Q xi + p^T xi`` s.t. ``G xi <= h``, ``E xi = f`` (rows scaled by :func:`unit_rows`).
 
     Raises:
         QPInfeasible: quadprog found the constraints inconsistent.
@@ -37,6 +52,9 @@ def solve_dense_qp(Q, p, G, h, E=None, f=None) -> np.ndarray:
     Q = 0.5 * (Q + Q.T)
     n = Q.shape[0]
     meq = 0 if E is None else E.shape[0]
+    G, h = unit_rows(G, h)
+    if meq:
+        E, f = unit_rows(E, f)
     if meq + G.shape[0] == 0:
         try:
             return quadprog.solve_qp(Q, -p)[0]

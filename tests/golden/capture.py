@@ -63,6 +63,15 @@ CAPTURE_CPU = "Intel(R) Xeon(R) Processor"
 #: (8.1e-8, see the module docstring) and the project's tolerance for "the same optimum".
 CROSS_MACHINE_RTOL = 1e-6
 
+#: The version of the solver's answers a reference holds. A change that moves the answers by
+#: round-off (not a bug: the same optima) raises it. Only a reference of the current version is
+#: compared strictly on its machine; an older one stays in the set and is used across machines
+#: (``CROSS_MACHINE_RTOL``) until it is captured again on its kind of machine (``--this-machine``).
+#: 1: the answers up to commit 7fc1a94. 2: quadprog's rows scaled to unit length (the cycling
+#: fix of ``hompc.backends.quadprog_backend``); every reference of version 1 still agrees with it to
+#: ``CROSS_MACHINE_RTOL``, counts exactly (checked on the AMD EPYC with AVX-512 when it was raised).
+ANSWERS_VERSION = 2
+
 #: Solver settings of the cases: every hierarchy with the defaults; random ones also without
 #: shortcuts and without the block split (the reference paths).
 VARIANTS = {
@@ -210,6 +219,7 @@ def references() -> list[dict]:
             "label": f"the capture at {meta['captured_at']} ({CAPTURE_CPU})",
             "answers": {c["index"]: c["answers"] for c in meta["hierarchies"]},
             "arrays": arrays,
+            "version": int(meta.get("answers_version", 1)),
         }
     ]
     for path in sorted(HERE.glob("answers-*.npz")):
@@ -221,18 +231,27 @@ def references() -> list[dict]:
                 "label": f"{path.name} (captured at {info['captured_at']}, {info['machine']['cpu']})",
                 "answers": {int(k): v for k, v in info["answers"].items()},
                 "arrays": stored,
+                "version": int(info.get("answers_version", 1)),
             }
         )
     return refs
 
 
 def reference_for(here: dict, refs: list[dict]) -> dict | None:
-    """The reference captured on this kind of machine: the same :func:`machine`, or for the first
-    set (whose kernels were not recorded) the same CPU when no file matches. ``None`` if none."""
+    """The reference of the current ``ANSWERS_VERSION`` captured on this kind of machine: the same
+    :func:`machine`, or for the first set (whose kernels were not recorded) the same CPU when no
+    file matches. ``None`` if none (an older reference of this machine does not count)."""
     for ref in refs[1:]:
         if ref["machine"] == here:
-            return ref
-    return refs[0] if here["cpu"] == refs[0]["machine"]["cpu"] else None
+            return ref if ref["version"] == ANSWERS_VERSION else None
+    first = refs[0]
+    return first if here["cpu"] == first["machine"]["cpu"] and first["version"] == ANSWERS_VERSION else None
+
+
+def cross_reference(refs: list[dict]) -> dict:
+    """What a machine without a reference of its own is compared with: a reference of the current
+    version if there is one, else the first set."""
+    return next((r for r in refs if r["version"] == ANSWERS_VERSION), refs[0])
 
 
 def _solve_into(i: int, tasks, variants, arrays: dict) -> dict:
@@ -264,7 +283,8 @@ def capture_this_machine() -> Path:
     arrays: dict = {}
     answers = {c["index"]: _solve_into(c["index"], tasks, c["answers"], arrays) for c, tasks in cases}
     here = machine()
-    arrays["meta"] = np.asarray(json.dumps({"machine": here, "captured_at": _revision(), "answers": answers}))
+    info = {"machine": here, "captured_at": _revision(), "answers": answers, "answers_version": ANSWERS_VERSION}
+    arrays["meta"] = np.asarray(json.dumps(info))
     path = HERE / f"answers-{machine_key(here)}.npz"
     np.savez_compressed(path, **arrays)
     print(f"wrote {path} ({path.stat().st_size / 1e6:.2f} MB) for {here}")
@@ -315,6 +335,7 @@ def main() -> int:
         answers = _solve_into(i, tasks, variants, arrays)
         meta["hierarchies"].append({"index": i, "source": source, "levels": levels, "answers": answers})
     meta["captured_at"] = _revision()
+    meta["answers_version"] = ANSWERS_VERSION
     arrays["meta"] = np.asarray(json.dumps(meta))
     np.savez_compressed(OUT, **arrays)
     counts: dict = {}

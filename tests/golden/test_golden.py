@@ -11,8 +11,10 @@ relative (most are bit-identical; the test prints how many). A change to the sol
 any of them fails here, and the failure names the case, the level and the field.
 
 The last bits depend on the CPU (see ``capture.py``), so each kind of machine has its own
-reference. On a machine without one, the answers are compared with the first reference across
-machines: counts exactly, numbers to ``CROSS_MACHINE_RTOL``, solver names free; the test says so.
+reference. On a machine without one, the answers are compared with a reference across machines
+(one of the current ``ANSWERS_VERSION`` if there is one): counts exactly, numbers to
+``CROSS_MACHINE_RTOL``, solver names free; the test says so. A reference of an older version
+(captured before a change that moved the answers by round-off) is used only that way.
 """
 
 from __future__ import annotations
@@ -25,12 +27,14 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from capture import (  # noqa: E402
+    ANSWERS_VERSION,
     CROSS_MACHINE_RTOL,
     FLOAT_FIELDS,
     INT_FIELDS,
     TEXT_FIELDS,
     VARIANTS,
     answer,
+    cross_reference,
     fresh_caches,
     load_cases,
     machine,
@@ -55,7 +59,7 @@ def _close(got: np.ndarray, want: np.ndarray, rtol: float) -> np.ndarray:
 @pytest.mark.parametrize("source", SOURCES)
 def test_golden_answers_unchanged(source):
     """Every case of this source: x and every level report as this machine's reference has them."""
-    ref = MINE if MINE is not None else REFS[0]
+    ref = MINE if MINE is not None else cross_reference(REFS)
     strict = MINE is not None
     rtol = RTOL if strict else CROSS_MACHINE_RTOL
     identical = total = 0
@@ -85,7 +89,14 @@ def test_golden_answers_unchanged(source):
                 identical += int(np.array_equal(got[f], want))
                 total += 1
     assert total > 0, f"no cases of source {source!r}"
-    how = "" if strict else f" (no reference for this machine {HERE}: compared across machines to {rtol:g})"
+    how = (
+        ""
+        if strict
+        else (
+            f" (no reference of answers version {ANSWERS_VERSION} for this machine {HERE}:"
+            f" compared across machines to {rtol:g})"
+        )
+    )
     print(f"{source}: {identical} of {total} compared arrays bit-identical to {ref['label']}{how}")
 
 
@@ -98,9 +109,12 @@ def test_every_reference_covers_every_case():
 
 
 def test_the_reference_is_chosen_by_machine():
-    """The first set by its CPU; a machine's own file by its whole description; else none."""
+    """The first set by its CPU; a machine's own file by its whole description; else none (and a
+    reference of an older answers version never)."""
+    current = [r["version"] == ANSWERS_VERSION for r in REFS]
     first = {"cpu": REFS[0]["machine"]["cpu"], "blas_kernels": ["?"], "simd": []}
-    assert reference_for(first, REFS) is REFS[0]
-    for ref in REFS[1:]:
-        assert reference_for(ref["machine"], REFS) is ref
+    assert reference_for(first, REFS) is (REFS[0] if current[0] else None)
+    for ref, now in zip(REFS[1:], current[1:]):
+        assert reference_for(ref["machine"], REFS) is (ref if now else None), ref["label"]
     assert reference_for({"cpu": "a CPU never seen", "blas_kernels": [], "simd": []}, REFS) is None
+    assert any(current), "no reference holds the current answers: capture one (capture.py --this-machine)"
