@@ -10,14 +10,18 @@ a small positive tolerance and dropping rows that touch no free variable.
 Capabilities: dense only; no warm start; equality constraints via ``meq``.
 
 Known limitation: quadprog has no iteration limit, and on a degenerate QP (more rows active at
-the optimum than have a positive multiplier) whose rows differ in length its active set can
-cycle without end. Seen twice on circle swaps (2026-12-24), each on a trajectory that a solver
-change had moved: an 18-variable level QP of the 200-robot omni swap (37 held rows, row norms
-0.07 to 1.4) ran for over ten minutes, and a 72-variable one of the 50-robot mixed swap (63 rows,
-norms 0.05 to 1.4) for over twenty. With the rows scaled to unit length they take 20 and 25
-iterations (0.6 ms), so every call here scales them (:func:`unit_rows`); scaling by powers of two
-does not help, since it leaves quadprog's arithmetic exactly as it was. This is not a proof that
-no QP can cycle: a hang would still be quadprog's, inside one call.
+the optimum than have a positive multiplier) its active set can cycle without end, inside one
+call. None of the committed runs meets one, but a change that moves a circle swap's trajectory by
+round-off can. On 2026-12-24 four trajectories, each moved by a solver change that was then
+taken back, met one each, all in the dense one-block path (``relaxed`` ->
+``quadprog_equality_level``): an 18-variable level QP of the 200-robot omni swap (37 rows), a
+72-variable one of the 50-robot mixed swap (63 rows of lengths 0.05 to 1.4), and, with every
+call's rows scaled to unit length, one in the 100-robot omni swap and one in the 50-robot mixed
+swap. Scaled rows solve the first two (20 and 25 iterations), but scaling every call only moved
+the trajectories onto other cycles; scaling by powers of two changes nothing (quadprog's
+arithmetic stays exactly the same). The way out is a dense solver with an iteration limit for
+these level QPs (DAQP, with the golden answers captured again: ``ANSWERS_VERSION`` in
+``tests/golden/capture.py``).
 """
 
 from __future__ import annotations
@@ -29,21 +33,8 @@ from hompc.backends import QPFailure, QPInfeasible
 from hompc.qp import LevelProblem, WeightedProblem, level_qp_matrices, weighted_qp_matrices
 
 
-def unit_rows(C: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The rows ``C xi <= d`` (or ``=``) scaled to unit length: the same constraints, for quadprog.
-
-    quadprog has no iteration limit, and on degenerate QPs whose rows differ in length its
-    active set has cycled without end (see the module docstring). Scaled rows take it along
-    another path of round-off; rows of zero length stay as they are.
-    """
-    norms = np.sqrt(np.einsum("ij,ij->i", C, C))
-    scale = np.ones_like(norms)
-    np.divide(1.0, norms, out=scale, where=norms > 0)
-    return C * scale[:, None], d * scale
-
-
 def solve_dense_qp(Q, p, G, h, E=None, f=None) -> np.ndarray:
-    """``argmin 1/2 xi^T Q xi + p^T xi`` s.t. ``G xi <= h``, ``E xi = f`` (rows scaled by :func:`unit_rows`).
+    """``argmin 1/2 xi^T Q xi + p^T xi`` s.t. ``G xi <= h``, ``E xi = f``.
 
     Raises:
         QPInfeasible: quadprog found the constraints inconsistent.
@@ -52,9 +43,6 @@ def solve_dense_qp(Q, p, G, h, E=None, f=None) -> np.ndarray:
     Q = 0.5 * (Q + Q.T)
     n = Q.shape[0]
     meq = 0 if E is None else E.shape[0]
-    G, h = unit_rows(G, h)
-    if meq:
-        E, f = unit_rows(E, f)
     if meq + G.shape[0] == 0:
         try:
             return quadprog.solve_qp(Q, -p)[0]

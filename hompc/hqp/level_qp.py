@@ -33,7 +33,7 @@ import numpy as np
 import quadprog
 
 from hompc.backends import QPFailure, QPInfeasible
-from hompc.backends.quadprog_backend import QuadprogBackend, unit_rows
+from hompc.backends.quadprog_backend import QuadprogBackend
 from hompc.errors import SolverError
 from hompc.hqp import nullspace as ns
 from hompc.hqp.held import hold_scale
@@ -224,12 +224,10 @@ def quadprog_equality_level(AN, res, WN, lim, Wx, sigma: float) -> np.ndarray | 
 
 
 def _quadprog(Q, p, C_hat, d_hat) -> np.ndarray | None:
-    """quadprog on ``min 1/2 xi^T Q xi + p^T xi`` s.t. ``C_hat xi <= d_hat`` (rows scaled by
-    :func:`hompc.backends.quadprog_backend.unit_rows`); ``None`` if it refuses."""
+    """quadprog on ``min 1/2 xi^T Q xi + p^T xi`` s.t. ``C_hat xi <= d_hat``; ``None`` if it refuses."""
     try:
         if C_hat.shape[0] == 0:
             return quadprog.solve_qp(Q, -p)[0]
-        C_hat, d_hat = unit_rows(C_hat, d_hat)
         return quadprog.solve_qp(Q, -p, np.ascontiguousarray(-C_hat.T), -d_hat, 0)[0]
     except ValueError:
         return None

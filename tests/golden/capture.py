@@ -66,11 +66,10 @@ CROSS_MACHINE_RTOL = 1e-6
 #: The version of the solver's answers a reference holds. A change that moves the answers by
 #: round-off (not a bug: the same optima) raises it. Only a reference of the current version is
 #: compared strictly on its machine; an older one stays in the set and is used across machines
-#: (``CROSS_MACHINE_RTOL``) until it is captured again on its kind of machine (``--this-machine``).
-#: 1: the answers up to commit 7fc1a94. 2: quadprog's rows scaled to unit length (the cycling
-#: fix of ``hompc.backends.quadprog_backend``); every reference of version 1 still agrees with it to
-#: ``CROSS_MACHINE_RTOL``, counts exactly (checked on the AMD EPYC with AVX-512 when it was raised).
-ANSWERS_VERSION = 2
+#: (``CROSS_MACHINE_RTOL``) until it is captured again on its kind of machine (``--this-machine``),
+#: so such a change does not need every kind of machine at hand. 1: the answers up to now
+#: (a reference without a version is of version 1).
+ANSWERS_VERSION = 1
 
 #: Solver settings of the cases: every hierarchy with the defaults; random ones also without
 #: shortcuts and without the block split (the reference paths).
