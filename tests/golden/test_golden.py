@@ -118,3 +118,17 @@ def test_the_reference_is_chosen_by_machine():
         assert reference_for(ref["machine"], REFS) is (ref if now else None), ref["label"]
     assert reference_for({"cpu": "a CPU never seen", "blas_kernels": [], "simd": []}, REFS) is None
     assert any(current), "no reference holds the current answers: capture one (capture.py --this-machine)"
+
+
+def test_an_older_answers_version_is_compared_across_machines_only():
+    """A reference captured before the answers moved is never strict, even on its own machine."""
+    here = {"cpu": "X", "blas_kernels": ["k"], "simd": []}
+    first = {"machine": {"cpu": "X"}, "version": ANSWERS_VERSION - 1, "label": "first"}
+    old = {"machine": here, "version": ANSWERS_VERSION - 1, "label": "old"}
+    now = {"machine": {"cpu": "Y", "blas_kernels": [], "simd": []}, "version": ANSWERS_VERSION, "label": "now"}
+    refs = [first, old, now]
+    assert reference_for(here, refs) is None  # its own file is of an older version
+    assert reference_for({"cpu": "X", "blas_kernels": [], "simd": []}, refs) is None  # the first set too
+    assert reference_for(now["machine"], refs) is now
+    assert cross_reference(refs) is now  # the others compare with a current reference
+    assert cross_reference([first, old]) is first  # or, without one, with the first set
