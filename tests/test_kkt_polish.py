@@ -1,7 +1,8 @@
 """The exact answer of a large sparse component: PIQP names the active rows, one KKT solve makes it exact.
 
 Checked against quadprog's dense active set on random strictly convex QPs, on degenerate vertices
-(more active rows than variables), and on a wrong face, which the check must refuse.
+(more active rows than variables), on a degenerate QP captured from a circle-swap jam, and on a
+wrong face, which the check must refuse.
 """
 
 from pathlib import Path

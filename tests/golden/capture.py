@@ -67,8 +67,8 @@ CROSS_MACHINE_RTOL = 1e-6
 #: round-off (not a bug: the same optima) raises it. Only a reference of the current version is
 #: compared strictly on its machine; an older one stays in the set and is used across machines
 #: (``CROSS_MACHINE_RTOL``) until it is captured again on its kind of machine (``--this-machine``),
-#: so such a change does not need every kind of machine at hand. 1: the answers up to now
-#: (a reference without a version is of version 1).
+#: so such a change does not need every kind of machine at hand. 1: the answers of every
+#: reference captured up to commit 26158f3 (a reference without a version is of version 1).
 ANSWERS_VERSION = 1
 
 #: Solver settings of the cases: every hierarchy with the defaults; random ones also without
