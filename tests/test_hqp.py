@@ -5,6 +5,7 @@ import pytest
 
 from hompc import InfeasibleError, Level, SolverError, Task, TaskError, solve_hierarchical, solve_weighted
 from hompc.backends import QPFailure, available_backends
+from hompc.check import level_disagreement
 from hompc.examples import planar_tasks, zero_margin_tasks
 from hompc.qp import LevelProblem, level_qp_matrices
 
@@ -97,9 +98,20 @@ def test_eq10_erratum_gradient_uses_A_xbar():
     np.testing.assert_allclose(p, fd, rtol=1e-6, atol=1e-8)
 
 
-def test_zero_margin_trap_is_real_and_avoided():
-    """With no hold margin quadprog rejects some held rows as inconsistent; the default guards never fail."""
+def test_zero_margin_trap_is_real_and_avoided(monkeypatch):
+    """With no hold margin quadprog rejects some held rows as inconsistent; the default guards never fail.
+
+    DAQP, the default backend's first solver, accepts rows to its primal tolerance and does not
+    fall in this trap; with DAQP declining every QP, quadprog alone decides, as it did before DAQP.
+    """
+    from hompc.backends import quadprog_backend
+
     angles = np.arange(120.0, 140.0, 0.25)
+    for a in angles[::8]:  # DAQP: no trap, and the guarded run agrees
+        tasks = zero_margin_tasks(a)
+        bare = solve_hierarchical(tasks, hold_tolerance=0.0, drop_tolerance=-1.0)
+        assert level_disagreement(bare, solve_hierarchical(tasks)) < 1e-6
+    monkeypatch.setattr(quadprog_backend, "_daqp", lambda *args: (None, "daqp: declined (test)"))
     trapped = 0
     for a in angles:
         tasks = zero_margin_tasks(a)
@@ -151,7 +163,7 @@ def test_satisfied_inequality_level_needs_no_qp():
     """A level of inequalities already met by x_bar keeps x_p = 0 without calling the backend."""
     sol = solve_hierarchical(planar_tasks(), backend="quadprog")
     assert sol.levels[0].solver == "" and np.all(sol.levels[0].x_partial == 0)
-    assert sol.levels[1].solver == "quadprog"
+    assert sol.levels[1].solver == "daqp"  # the default backend's first dense solver
 
 
 def test_non_finite_answer_is_an_error():

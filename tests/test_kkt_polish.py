@@ -9,10 +9,15 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import quadprog
 import scipy.sparse as sp
 
 from hompc.hqp.components import KKT_TIGHT, _kkt_face, _kkt_polish, _piqp_polished
-from hompc.hqp.level_qp import _quadprog
+
+
+def _quadprog(Q, p, G, rhs):
+    """quadprog's optimum of ``min 1/2 xi^T Q xi + p^T xi`` s.t. ``G xi <= rhs`` (the reference)."""
+    return quadprog.solve_qp(0.5 * (Q + Q.T), -p, np.ascontiguousarray(-G.T), -rhs, 0)[0]
 
 
 def _random_qp(seed: int, robots: int = 12, duplicates: int = 0):

@@ -59,12 +59,12 @@ def _capped_goal(n=12):
 def test_rows_the_first_answer_violates_join_the_working_set(backend, monkeypatch):
     """x_0 <= 0.3 is seeded (the closed form breaks it); x_1 - x_0 <= 1 is not, but the first answer breaks it.
 
-    quadprog answers the rounds of an equality level directly (``quadprog_equality_level``),
+    The default backend answers the rounds of an equality level directly (``equality_level_qp``),
     other backends through the general level QP (``full``): both paths are watched.
     """
     levels = _capped_goal()
     rounds = []
-    general, direct = level_qp.full, level_qp.quadprog_equality_level
+    general, direct = level_qp.full, level_qp.equality_level_qp
 
     def spy_general(i, A, b, C, d, x, N, held_C, held_bound, keep, opts):
         if i == 2:
@@ -76,7 +76,7 @@ def test_rows_the_first_answer_violates_join_the_working_set(backend, monkeypatc
         return direct(AN, res, WN, lim, Wx, sigma)
 
     monkeypatch.setattr(level_qp, "full", spy_general)
-    monkeypatch.setattr(level_qp, "quadprog_equality_level", spy_direct)
+    monkeypatch.setattr(level_qp, "equality_level_qp", spy_direct)
     sol = solve_hierarchical(levels, backend=backend)
     cap = levels[1].C.tolist()
     assert rounds == [[cap[0]], cap]  # the x_0 cap first, then also the cap on x_1 - x_0
@@ -98,7 +98,7 @@ def test_a_working_set_with_most_rows_solves_the_full_qp(monkeypatch):
         return full(i, A, b, C, d, x, N, held_C, held_bound, keep, opts)
 
     monkeypatch.setattr(level_qp, "full", spy)
-    monkeypatch.setattr(level_qp, "quadprog_equality_level", None)  # never called here
+    monkeypatch.setattr(level_qp, "equality_level_qp", None)  # never called here
     sol = solve_hierarchical([box, goal])
     assert calls == [n]
     np.testing.assert_allclose(sol.x, 0.1, atol=1e-6)
@@ -120,7 +120,9 @@ def test_a_failed_round_falls_back_to_the_full_qp(monkeypatch):
         return full(i, A, b, C, d, x, N, held_C, held_bound, keep, opts)
 
     monkeypatch.setattr(level_qp, "full", flaky)
-    monkeypatch.setattr(level_qp, "quadprog_equality_level", lambda *args: None)  # quadprog "refuses" every round
+    monkeypatch.setattr(
+        level_qp, "equality_level_qp", lambda *args: (None, "")
+    )  # the dense solvers "refuse" every round
     sol = solve_hierarchical(levels)
     assert False in seen  # some round ran on a working set and failed
     np.testing.assert_allclose(sol.x, expected.x, atol=1e-9)

@@ -60,7 +60,7 @@ def test_split_closed_loop_follows_the_whole_problem():
             assert ra.rank == rb.rank and ra.nullspace_dim == rb.nullspace_dim
             # held_rows counts rows held in the QPs that ran; a block with no rows at a level runs none
             assert ra.held_rows <= rb.held_rows + rb.dropped_rows
-        solved_by_qp += any("quadprog" in r.solver for r in a.solution.levels)
+        solved_by_qp += any(r.solver in ("daqp", "quadprog") for r in a.solution.levels)
     assert solved_by_qp >= 5  # the limits were active: the held-row QPs ran, not only closed forms
 
 

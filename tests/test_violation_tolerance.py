@@ -7,6 +7,8 @@ import scipy.sparse as sp
 from hompc import HOMPC, Task, TaskError, solve_hierarchical
 from hompc.models import Omnidirectional
 
+DENSE_SOLVERS = ("daqp", "quadprog")  # the default backend's two dense solvers (DAQP first)
+
 
 def _levels(blocks: int, violation: float):
     """Per block: x_0 + x_1 <= -violation (x = 0 violates it by ``violation``), then x_0 + x_1 = 1 (conflicting)."""
@@ -34,7 +36,7 @@ def test_without_the_tolerance_the_level_removes_the_violation(blocks, split):
     """The default (0): the same level runs its QP and moves x below the wall."""
     sol = solve_hierarchical(_levels(blocks, 5e-9), split=split)
     wall = sol.levels[0]
-    assert "quadprog" in wall.solver
+    assert wall.solver in DENSE_SOLVERS
     assert wall.ineq_violation_at_level < 1e-13 * np.sqrt(blocks)
     sol.check_priority()
 
@@ -44,7 +46,7 @@ def test_a_violation_beyond_the_tolerance_is_solved(blocks, split):
     """1e-6 over the wall is more than 1e-8 * max(1, |d|): the QP runs as without a tolerance."""
     with_tol = solve_hierarchical(_levels(blocks, 1e-6), violation_tolerance=1e-8, split=split)
     without = solve_hierarchical(_levels(blocks, 1e-6), split=split)
-    assert "quadprog" in with_tol.levels[0].solver
+    assert with_tol.levels[0].solver in DENSE_SOLVERS
     np.testing.assert_array_equal(with_tol.x, without.x)
 
 

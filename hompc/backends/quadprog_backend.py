@@ -1,80 +1,226 @@
-"""Dense backend: eqs. (9)-(12) assembled as matrices and solved by quadprog.
+"""Dense backend: eqs. (9)-(12) assembled as matrices and solved by a dense dual active set.
 
-quadprog implements the Goldfarb-Idnani dual active-set method for strictly
-convex dense QPs. It is exact up to round-off and fast for the small dense
-problems of one priority level, but strict: a constraint set that is
-consistent only to round-off is reported as "constraints are inconsistent".
-The solver layer avoids that trap by holding higher-priority inequalities with
-a small positive tolerance and dropping rows that touch no free variable.
+Every dense QP of the solver goes through :func:`dense_qp`: the backend's level and weighted QPs
+and the direct calls of the fast paths (:mod:`hompc.hqp.level_qp`, :mod:`hompc.hqp.components`).
+Two dual active-set solvers of strictly convex dense QPs stand behind it, both exact up to
+round-off (they agree to about 2e-9, relative, on the level QPs of the paper's scenarios and the
+circle swaps):
 
-Capabilities: dense only; no warm start; equality constraints via ``meq``.
+1. **DAQP** (Arnstroem, Bemporad, Axehill), with tight tolerances (:data:`DAQP_OPTIONS`). It has an
+   iteration limit and detects its own cycling, so it always returns, with an exit flag.
+2. **quadprog** (Goldfarb-Idnani), only when DAQP stops without an answer, or with one that violates
+   the rows by more than :data:`ANSWER_TOL`. quadprog has no iteration limit: on a degenerate QP
+   (more rows active at the optimum than have a positive multiplier) its active set can cycle
+   without end inside one call. Four circle-swap trajectories met such a QP in December 2026, an
+   18-variable one (200-robot omni swap), a 72-variable one with 63 rows (50-robot mixed swap, kept
+   as ``tests/data/quadprog_cycling_qp.npz``: DAQP solves it in 24 iterations) and two more. So it
+   runs in a child process (``os.fork``) with a time limit (:func:`quadprog_seconds`); a call that
+   does not finish is killed and reported, never waited for.
 
-Known limitation: quadprog has no iteration limit, and on a degenerate QP (more rows active at
-the optimum than have a positive multiplier) its active set can cycle without end, inside one
-call. None of the committed runs meets one, but a change that moves a circle swap's trajectory by
-round-off can. On 2026-12-24 four trajectories, each moved by a solver change that was then
-taken back, met one each, all in the dense one-block path (``relaxed`` ->
-``quadprog_equality_level``): an 18-variable level QP of the 200-robot omni swap (37 rows), a
-72-variable one of the 50-robot mixed swap (63 rows of lengths 0.05 to 1.4), and, with every
-call's rows scaled to unit length, one in the 100-robot omni swap and one in the 50-robot mixed
-swap. Scaled rows solve the first two (20 and 25 iterations), but scaling every call only moved
-the trajectories onto other cycles; scaling by powers of two changes nothing (quadprog's
-arithmetic stays exactly the same). The way out is a dense solver with an iteration limit for
-these level QPs (DAQP, with the golden answers captured again: ``ANSWERS_VERSION`` in
-``tests/golden/capture.py``).
+Measured on the captured dense QPs of V-A1, V-B1, V-B2 and the 20-robot mixed and 40-robot omni
+swaps (``OPENBLAS_NUM_THREADS=1``, this 2-core AMD EPYC): DAQP takes 0.46-0.69 of quadprog's time,
+the Python call included. It stopped without an answer on 1 of 4,827 QPs of the mixed swap
+(cycling at 1e-10, 35 variables); quadprog solved that one. (At DAQP's default tolerances it also
+answers, but its answer violates rows by 5e-9 and, with ``sigma = 1e-6`` in the cost, lies 2 %
+from the optimum: tight tolerances and quadprog behind them keep the answers exact.)
+
+A failure is an exception: :class:`~hompc.backends.QPInfeasible` when the solvers found the rows
+inconsistent (the solver layer then widens its hold margin), :class:`~hompc.backends.QPFailure`
+otherwise; both messages name the two solvers' outcomes and the QP's sizes.
+
+Capabilities: dense only; no warm start; equality rows native (DAQP) or via ``meq`` (quadprog).
 """
 
 from __future__ import annotations
 
+import os
+import pickle
+import select
+import signal
+import time
+
+import daqp
 import numpy as np
 import quadprog
 
 from hompc.backends import QPFailure, QPInfeasible
 from hompc.qp import LevelProblem, WeightedProblem, level_qp_matrices, weighted_qp_matrices
 
+__all__ = ["ANSWER_TOL", "DAQP_OPTIONS", "QuadprogBackend", "dense_qp", "quadprog_seconds", "solve_dense_qp"]
 
-def solve_dense_qp(Q, p, G, h, E=None, f=None) -> np.ndarray:
-    """``argmin 1/2 xi^T Q xi + p^T xi`` s.t. ``G xi <= h``, ``E xi = f``.
+DAQP_OPTIONS = dict(primal_tol=1e-10, dual_tol=1e-12, eps_prox=0.0)
+"""DAQP's settings: tight primal and dual tolerances (its default primal one, 1e-6, let an answer
+violate rows by 5e-9, which ``sigma = 1e-6`` turned into a 2 % move of the optimum), and no proximal
+regularisation: by default DAQP regularises a Hessian it finds near singular and then answers the
+regularised QP. On the weighted QPs of V-A2 with ``sigma = 1e-12`` (eigenvalues of ``Q`` from 1e-12
+to 1) that answer was up to 100 % off quadprog's; without it DAQP refuses ("non-convex") and
+quadprog, whose factorisation copes, answers."""
+
+ANSWER_TOL = 1e-9
+"""Largest violation of a row (relative to ``max(1, |bound|)``) a DAQP answer may have; else quadprog decides."""
+
+_DAQP_INF = 1e30
+_DAQP_FLAGS = {
+    -1: "infeasible",
+    -2: "cycling",
+    -3: "unbounded",
+    -4: "iteration limit",
+    -5: "non-convex",
+    -6: "overdetermined initial active set",
+}
+
+
+def quadprog_seconds(n: int, m: int) -> float:
+    """How long quadprog may take on ``n`` variables and ``m`` rows before its call counts as cycling.
+
+    Its dual active set costs about 1.7 ns per unit of ``n^2 m`` here (measured on the circle
+    swaps' component QPs); the limit allows ten times that, plus two seconds for the fork.
+    """
+    return 2.0 + 1.7e-8 * n * n * (m + 1)
+
+
+def dense_qp(Q, p, G, h, E=None, f=None) -> tuple[np.ndarray, str]:
+    """``argmin 1/2 xi^T Q xi + p^T xi`` s.t. ``G xi <= h``, ``E xi = f``, and who answered.
+
+    DAQP first, quadprog (time-limited) when DAQP gives no acceptable answer; see the module.
+
+    Returns:
+        ``(xi, "daqp")`` or ``(xi, "quadprog")``.
 
     Raises:
-        QPInfeasible: quadprog found the constraints inconsistent.
-        QPFailure: any other quadprog error (e.g. Q not positive definite).
+        QPInfeasible: the rows are inconsistent (quadprog says so, after DAQP failed).
+        QPFailure: any other failure, including quadprog running past :func:`quadprog_seconds`.
     """
     Q = 0.5 * (Q + Q.T)
+    p = np.asarray(p, dtype=float)
     n = Q.shape[0]
     meq = 0 if E is None else E.shape[0]
-    if meq + G.shape[0] == 0:
-        try:
-            return quadprog.solve_qp(Q, -p)[0]
-        except ValueError as exc:
-            raise QPFailure(f"quadprog: {exc} (n={n})") from None
-    # quadprog's convention: min 1/2 x'Gx - a'x  s.t.  Cq' x >= bq, first meq equalities.
+    m = meq + G.shape[0]
     if meq:
-        Cq = np.vstack([E, -G]).T
-        bq = np.concatenate([f, -h])
-    else:  # the same arrays without the empty equality block
-        Cq = (-G).T
-        bq = -h
+        A = np.vstack([E, G])
+        upper = np.concatenate([f, h])
+    else:
+        A, upper = G, h
+    A = np.ascontiguousarray(A, dtype=float)
+    upper = np.asarray(upper, dtype=float)
+    xi, note = _daqp(Q, p, A, upper, meq)
+    if xi is not None:
+        return xi, "daqp"
+    sizes = f"n={n}, {meq} equalities, {G.shape[0]} inequalities"
+    if m == 0:
+        args = (Q, -p)
+    else:
+        Cq = -A.T
+        bq = -upper
+        if meq:
+            Cq[:, :meq] *= -1.0
+            bq[:meq] *= -1.0
+        args = (Q, -p, np.ascontiguousarray(Cq), bq, meq)
+    kind, value = _quadprog_limited(args, quadprog_seconds(n, m))
+    if kind == "x":
+        return value, "quadprog"
+    msg = f"{note}; quadprog: {value} ({sizes})"
+    if "inconsistent" in value:
+        raise QPInfeasible(msg)
+    raise QPFailure(msg)
+
+
+def solve_dense_qp(Q, p, G, h, E=None, f=None) -> np.ndarray:
+    """:func:`dense_qp` without the solver's name."""
+    return dense_qp(Q, p, G, h, E, f)[0]
+
+
+def _daqp(Q, p, A, upper, meq: int) -> tuple[np.ndarray | None, str]:
+    """DAQP on ``A[:meq] xi = upper[:meq]``, ``A[meq:] xi <= upper[meq:]``: ``(xi, "")`` or ``(None, why not)``."""
+    m = A.shape[0]
+    lower = np.full(m, -_DAQP_INF)
+    sense = np.zeros(m, dtype=np.int32)
+    if meq:
+        lower[:meq] = upper[:meq]
+        sense[:meq] = 5  # DAQP's flag for an equality row
+    x, _fval, flag, info = daqp.solve(Q, p, A, upper, lower, sense, **DAQP_OPTIONS)
+    if flag < 1:
+        return (
+            None,
+            f"daqp: exit flag {flag} ({_DAQP_FLAGS.get(flag, 'unknown')}) after {info['iterations']} iterations",
+        )
+    x = np.asarray(x, dtype=float)
+    if not np.isfinite(x).all():
+        return None, "daqp: non-finite answer"
+    if m:
+        over = (A @ x - upper) / np.maximum(1.0, np.abs(upper))
+        if meq:
+            over[:meq] = np.abs(over[:meq])
+        worst = float(over.max())
+        if worst > ANSWER_TOL:
+            return None, f"daqp: answer violates a row by {worst:.2g} (relative)"
+    return x, ""
+
+
+def _quadprog_limited(args: tuple, seconds: float) -> tuple[str, object]:
+    """``quadprog.solve_qp(*args)`` in a forked child, killed after ``seconds``.
+
+    Returns ``("x", answer)`` or ``("error", message)``. Without ``os.fork`` (not POSIX) the
+    call runs in this process, without a limit.
+    """
+    if not hasattr(os, "fork"):
+        return _quadprog_call(args)
+    read_end, write_end = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: solve, send, leave without running any of the parent's exit code
+        try:
+            os.close(read_end)
+            data = pickle.dumps(_quadprog_call(args))
+            with os.fdopen(write_end, "wb") as out:
+                out.write(data)
+        finally:
+            os._exit(0)
+    os.close(write_end)
+    chunks = []
+    deadline = time.monotonic() + seconds
     try:
-        return quadprog.solve_qp(Q, -p, np.ascontiguousarray(Cq), bq, meq)[0]
+        while True:
+            ready, _, _ = select.select([read_end], [], [], max(0.0, deadline - time.monotonic()))
+            if not ready:
+                os.kill(pid, signal.SIGKILL)
+                return "error", f"did not finish within {seconds:.3g} s (it has no iteration limit: cycling)"
+            chunk = os.read(read_end, 1 << 16)
+            if not chunk:
+                break
+            chunks.append(chunk)
+    finally:
+        os.close(read_end)
+        os.waitpid(pid, 0)
+    if not chunks:
+        return "error", "its process ended without an answer"
+    return pickle.loads(b"".join(chunks))
+
+
+def _quadprog_call(args: tuple) -> tuple[str, object]:
+    try:
+        x = quadprog.solve_qp(*args)[0]
     except ValueError as exc:
-        msg = f"quadprog: {exc} (n={n}, {meq} equalities, {G.shape[0]} inequalities)"
-        if "inconsistent" in str(exc):
-            raise QPInfeasible(msg) from None
-        raise QPFailure(msg) from None
+        return "error", str(exc)
+    if not np.isfinite(x).all():
+        return "error", "non-finite answer"
+    return "x", x
 
 
 class QuadprogBackend:
-    """Eqs. (9)-(12) as dense matrices, solved by quadprog."""
+    """Eqs. (9)-(12) as dense matrices, solved by :func:`dense_qp` (DAQP, quadprog behind it)."""
 
     name = "quadprog"
-    capabilities = "dense Goldfarb-Idnani active set; exact; no warm start"
+    capabilities = "dense dual active set (DAQP, then quadprog time-limited); exact; no warm start"
+
+    def __init__(self) -> None:
+        self.last_solver = ""
 
     def solve_level(self, prob: LevelProblem) -> tuple[np.ndarray, np.ndarray]:
         Q, p, C_hat, d_hat = level_qp_matrices(prob)
-        xi = solve_dense_qp(Q, p, C_hat, d_hat)
+        xi, self.last_solver = dense_qp(Q, p, C_hat, d_hat)
         return xi[: prob.nz], xi[prob.nz :]
 
     def solve_weighted(self, prob: WeightedProblem) -> np.ndarray:
         Q, p, G, h, E, f = weighted_qp_matrices(prob)
-        return solve_dense_qp(Q, p, G, h, E, f)
+        xi, self.last_solver = dense_qp(Q, p, G, h, E, f)
+        return xi

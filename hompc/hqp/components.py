@@ -7,7 +7,7 @@ generation), with every piece split into the independent components of the rows 
 * :func:`components_closed_form`: the closed form and null space of an equality level, by the
   independent blocks of ``A_p N_{p-1}`` (a dense SVD each, equal shapes batched);
 * :func:`solve_components`: the QP of a working set of rows, by the components that no row of
-  the set couples: most dense (eqs. 9-12 by :func:`hompc.qp.level_qp_arrays`, quadprog), the
+  the set couples: most dense (eqs. 9-12 by :func:`hompc.qp.level_qp_arrays`, DAQP or quadprog), the
   large ones (many robots in a jam) sparse, PIQP naming the active rows and one sparse KKT solve
   on them making the answer exact (``_piqp_polished``).
 
@@ -22,7 +22,7 @@ import scipy.sparse as sp
 
 from hompc.backends.quadprog_backend import QuadprogBackend
 from hompc.hqp.held import as_csr, hold_scale, take_rows
-from hompc.hqp.level_qp import LevelAnswer, _quadprog, full
+from hompc.hqp.level_qp import LevelAnswer, _dense_qp, full
 from hompc.qp import level_qp_arrays
 
 __all__ = ["SPARSE_ROUNDS", "solve_sparse_level", "row_keys", "components_closed_form", "solve_components"]
@@ -460,7 +460,8 @@ def _factor_blocks(Ms, rs, cols, sigma: float, tau: float, z: np.ndarray, width:
 SPARSE_QP_MIN_WORK = 1e7
 """A component's QP with ``n`` variables and ``m`` rows goes to PIQP's sparse solver (with the KKT
 polish) when ``n^2 m`` reaches this, or ``SPARSE_QP_ROW_HEAVY_WORK`` if it has more than
-``SPARSE_QP_ROW_HEAVY`` rows per variable; otherwise to quadprog, dense, with all of its rows.
+``SPARSE_QP_ROW_HEAVY`` rows per variable; otherwise to the dense solvers (DAQP, quadprog behind it:
+:func:`hompc.backends.quadprog_backend.dense_qp`) with all of its rows.
 
 ``n^2 m`` models the cost of quadprog's dual active set (about 1.7 ns per unit here). Measured on
 the crowded steps of the 20- and 40-robot omni swaps and the 50-robot mixed swap (captured
@@ -469,7 +470,9 @@ component QPs, CPU time of both solvers on each): quadprog takes 1 ms on 54 vari
 and 1,070 (PIQP 8 ms). Those are the omni jams: many rows per variable, and the KKT polish
 succeeds. The mixed fleet's goal levels have 100-175 variables and 40-250 rows, a quarter to a
 third of them active, many with tiny multipliers (degenerate). The KKT polish fails there, and PIQP and its
-fallback take 2-45 ms where quadprog takes 0.5-6 ms. quadprog is exact where it runs.
+fallback take 2-45 ms where quadprog takes 0.5-6 ms. quadprog is exact where it runs. (These limits were
+measured with quadprog alone; DAQP, which now comes first, is exact too and takes 0.5-0.7 of its time on
+the dense QPs of the 20-robot mixed and 40-robot omni swaps.)
 """
 
 SPARSE_QP_ROW_HEAVY = 3
@@ -487,8 +490,8 @@ def solve_components(i, M, res, CN, gap, HN, held_gap, opts, memo=None, ids=None
 
     ``min 1/2 ||M z + res||^2 + sigma/2 ||z||^2 + 1/2 ||mu||^2`` s.t. ``CN z - mu <= gap``,
     ``mu >= 0``, ``HN z <= held_gap``. Coordinates that no row couples are separate QPs. Each
-    is eqs. (9)-(12) by :func:`hompc.qp.level_qp_arrays`: a component dense, by quadprog with
-    all of its rows, unless it is large (``n^2 m`` for ``n`` variables and ``m`` rows at least
+    is eqs. (9)-(12) by :func:`hompc.qp.level_qp_arrays`: a component dense, by DAQP (quadprog
+    behind it) with all of its rows, unless it is large (``n^2 m`` for ``n`` variables and ``m`` rows at least
     ``SPARSE_QP_MIN_WORK``, or ``SPARSE_QP_ROW_HEAVY_WORK`` with many rows per variable: many
     robots in a jam); a large one sparse, by PIQP's sparse interior point, made exact by
     ``_piqp_polished``. If
@@ -608,11 +611,11 @@ def _piqp_polished(Q, p, G, rhs, *, floor: float) -> tuple[np.ndarray | None, st
     if it passes that function's check: every row holds, and its negative multipliers are too
     small to move the optimum by more than ``KKT_NEAR`` (``floor``: a lower bound on the
     eigenvalues of ``Q``, ``min(sigma, 1)`` for eq. 9), or, at a degenerate vertex, it lies
-    within ``KKT_NEAR`` of PIQP's answer. If the check fails, quadprog solves with the rows
+    within ``KKT_NEAR`` of PIQP's answer. If the check fails, the dense solvers solve with the rows
     PIQP found active, and rows its answer violates join, as in constraint generation
     (:func:`_polish`).
 
-    Returns ``(xi, the solvers that answered)``, ``xi = None`` if PIQP and quadprog both fail.
+    Returns ``(xi, the solvers that answered)``, ``xi = None`` if PIQP and the dense solvers fail.
     """
     found = _piqp_sparse(Q, p, G, rhs)
     if found is None:
@@ -625,7 +628,8 @@ def _piqp_polished(Q, p, G, rhs, *, floor: float) -> tuple[np.ndarray | None, st
     if exact is not None:
         return exact, "piqp (sparse) + KKT"
     active = rhs - G @ xi <= 1e-6 * np.maximum(1.0, np.abs(rhs))
-    return _polish(Q.toarray(), p, G, rhs, active), "piqp (sparse) + quadprog"
+    exact, solver = _polish(Q.toarray(), p, G, rhs, active)
+    return exact, f"piqp (sparse) + {solver}"
 
 
 KKT_DELTA = 1e-10
@@ -722,7 +726,7 @@ def _kkt_face(Q, p, G, rhs, W: np.ndarray, start: np.ndarray, floor: float):
     b = np.concatenate([-p, rhs[rows]])
     try:
         lu = spl.splu(K)
-    except RuntimeError:  # exactly singular: let quadprog decide
+    except RuntimeError:  # exactly singular: let the dense solvers decide
         return None, None
     sol = lu.solve(b)
     for _ in range(3):
@@ -741,20 +745,23 @@ def _kkt_face(Q, p, G, rhs, W: np.ndarray, start: np.ndarray, floor: float):
     return None, None
 
 
-def _polish(Q: np.ndarray, p, G, rhs, active: np.ndarray, rounds: int = 20) -> np.ndarray | None:
-    """quadprog with the rows ``active`` of ``G xi <= rhs``, violated rows added until none is (or ``None``)."""
+def _polish(Q: np.ndarray, p, G, rhs, active: np.ndarray, rounds: int = 20) -> tuple[np.ndarray | None, str]:
+    """The dense solvers with the rows ``active`` of ``G xi <= rhs``, violated rows added until none is.
+
+    Returns ``(xi, solver)``, ``(None, "dense")`` if they refuse or rows are still violated after ``rounds``.
+    """
     scale = np.maximum(1.0, np.abs(rhs))
     active = active.copy()
     for _ in range(rounds):
         rows = np.flatnonzero(active)
-        exact = _quadprog(Q, p, G[rows].toarray(), rhs[rows])
-        if exact is None or not np.isfinite(exact).all():
-            return None
+        exact, solver = _dense_qp(Q, p, G[rows].toarray(), rhs[rows])
+        if exact is None:
+            return None, "dense"
         over = ~active & (G @ exact > rhs + 1e-12 * scale)
         if not over.any():
-            return exact
+            return exact, solver
         active |= over
-    return None
+    return None, "dense"
 
 
 def _piqp_sparse(Q, p, G, rhs) -> tuple[np.ndarray, np.ndarray] | None:
@@ -786,13 +793,13 @@ def _piqp_sparse(Q, p, G, rhs) -> tuple[np.ndarray, np.ndarray] | None:
 
 
 def _solve_small(i, M, res, CN, gap, HN, held_gap, opts, z, used, memo, ids, parts: _Parts) -> None:
-    """The small components ``parts``: each one's rows cut out dense (:class:`_Parts`), quadprog each.
+    """The small components ``parts``: each one's rows cut out dense (:class:`_Parts`), the dense solvers on each.
 
     A component met before with the same rows (``memo``) keeps its answer; one without rows
     keeps ``z = 0``.
     """
     (rows_m, blocks_m), (rows_c, blocks_c), (rows_h, blocks_h) = (parts.split(X) for X in (M, CN, HN))
-    by_quadprog = type(opts.be) is QuadprogBackend
+    direct = type(opts.be) is QuadprogBackend
     for c, cols in enumerate(parts.cols):
         rm, rc, rh = rows_m[c], rows_c[c], rows_h[c]
         if not (rm.size or rc.size or rh.size):
@@ -805,9 +812,9 @@ def _solve_small(i, M, res, CN, gap, HN, held_gap, opts, z, used, memo, ids, par
         Q, p, G, rhs = level_qp_arrays(
             blocks_m[c], res[rm], blocks_c[c], gap[rc], blocks_h[c], held_gap[rh], opts.sigma
         )
-        xi = _quadprog(0.5 * (Q + Q.T), p, G, rhs) if by_quadprog else None
-        if xi is not None and np.isfinite(xi).all():
-            zc, solver = xi[:nb], "quadprog"
+        xi, solver = _dense_qp(Q, p, G, rhs) if direct else (None, "")
+        if xi is not None:
+            zc = xi[:nb]
         else:
             zc, solver = _full_qp(i, blocks_m[c], res[rm], blocks_c[c], gap[rc], blocks_h[c], held_gap[rh], opts)
         _keep(z, cols, zc, used, solver, memo, key)

@@ -22,7 +22,7 @@ gets a :class:`LevelAnswer`. :func:`solve_block_level` (one block) and
 (:mod:`hompc.hqp.sparse`): the closed form and every round of constraint generation by the
 independent components of the rows in play.
 Eqs. (9)-(12) themselves are assembled in one place, :func:`hompc.qp.level_qp_arrays`, for the
-backends, for the direct quadprog calls and for the stacked blocks.
+backends, for the direct dense calls and for the stacked blocks.
 """
 
 from __future__ import annotations
@@ -30,10 +30,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import quadprog
 
 from hompc.backends import QPFailure, QPInfeasible
-from hompc.backends.quadprog_backend import QuadprogBackend
+from hompc.backends.quadprog_backend import QuadprogBackend, dense_qp
 from hompc.errors import SolverError
 from hompc.hqp import nullspace as ns
 from hompc.hqp.held import hold_scale
@@ -42,8 +41,8 @@ from hompc.qp import LevelProblem, level_qp_arrays, mv
 __all__ = [
     "LevelAnswer",
     "RELAXED_ROUNDS",
+    "equality_level_qp",
     "full",
-    "quadprog_equality_level",
     "relaxed",
     "solve_block_level",
     "solve_stack_level",
@@ -60,7 +59,7 @@ class LevelAnswer:
     Attributes:
         z: (nz,) ``x_p`` of eq. (8) in the coordinates of ``N_{p-1}``.
         tol: the hold margin the answer was computed with (relative, see :mod:`hompc.hqp.held`).
-        solver: who answered (``"closed form"``, ``"quadprog"``, a backend's name).
+        solver: who answered (``"closed form"``, ``"daqp"``, ``"quadprog"``, a backend's name).
         keep: (h,) the held rows the QP kept (the drop test), when it ran.
         dx: ``N_{p-1} z`` when already computed.
         Cx_new: ``C x`` at the new solution for the rows in play, when already computed.
@@ -137,9 +136,9 @@ def _closed_form(w, AN, res) -> np.ndarray:
 def solve_stack_level(s) -> tuple[np.ndarray, np.ndarray, list[str]]:
     """The level QPs of a stack of equal blocks (:class:`hompc.hqp.stack.BlockStack` ``s``).
 
-    Step 1 batched for a level of equalities (the factors stay in ``s.factors``), then
-    quadprog on eqs. (9)-(12) assembled for the whole stack at once, then the full QP with its
-    retry ladder for the blocks quadprog refused or when another backend is chosen. Blocks
+    Step 1 batched for a level of equalities (the factors stay in ``s.factors``), then the dense
+    solvers (DAQP, quadprog behind it) on eqs. (9)-(12) assembled for the whole stack at once, then
+    the full QP with its retry ladder for the blocks they refused or when another backend is chosen. Blocks
     with ``s.needs`` false keep ``z = 0``.
 
     Returns ``(z (B, nz), hold tolerance (B,), solver per block)``.
@@ -171,7 +170,7 @@ def solve_stack_level(s) -> tuple[np.ndarray, np.ndarray, list[str]]:
             solvers[j] = "closed form"
     todo = np.flatnonzero(qp)
     if todo.size and type(opts.be) is QuadprogBackend:
-        todo = _quadprog_stack(s, todo, z, solvers)
+        todo = _dense_stack(s, todo, z, solvers)
     for j in todo:
         z[j], tol[j], solvers[j] = full(
             s.i, A[j], b[j], s.C[j], s.d[j], x[j], N[j], s.held_C[j], s.held_bound[j], s.keep[j], opts
@@ -179,11 +178,12 @@ def solve_stack_level(s) -> tuple[np.ndarray, np.ndarray, list[str]]:
     return z, tol, solvers
 
 
-def _quadprog_stack(s, todo, z, solvers) -> np.ndarray:
-    """quadprog on the level QPs (8) of the blocks ``todo``, eqs. (9)-(12) assembled for all at once.
+def _dense_stack(s, todo, z, solvers) -> np.ndarray:
+    """The dense solvers (:func:`hompc.backends.quadprog_backend.dense_qp`) on the level QPs (8) of the
+    blocks ``todo``, eqs. (9)-(12) assembled for all at once.
 
     The held rows of each block are those ``s.keep`` kept. Writes ``z``; returns the blocks
-    quadprog rejected (the full QP retries them with a wider hold margin, or reports).
+    the solvers rejected (the full QP retries them with a wider hold margin, or reports).
     """
     opts = s.opts
     A, b, C, d, xs, Ns = s.A[todo], s.b[todo], s.C[todo], s.d[todo], s.x[todo], s.N[todo]
@@ -203,34 +203,32 @@ def _quadprog_stack(s, todo, z, solvers) -> np.ndarray:
     rows[:, 2 * k :] = s.keep[todo]
     failed = []
     for a, j in enumerate(todo):
-        xi = _quadprog(Q[a], p[a], G[a][rows[a]], rhs[a][rows[a]])
+        xi, solver = _dense_qp(Q[a], p[a], G[a][rows[a]], rhs[a][rows[a]])
         if xi is None:
             failed.append(j)
             continue
         z[j] = xi[:nz]
-        solvers[j] = "quadprog"
+        solvers[j] = solver
     return np.asarray(failed, dtype=np.int64)
 
 
-def quadprog_equality_level(AN, res, WN, lim, Wx, sigma: float) -> np.ndarray | None:
-    """quadprog on the QP (8) of a level of equalities, eqs. (9)-(12) with no slack block.
+def equality_level_qp(AN, res, WN, lim, Wx, sigma: float) -> tuple[np.ndarray | None, str]:
+    """The QP (8) of a level of equalities, eqs. (9)-(12) with no slack block, by the dense solvers.
 
     ``min 1/2 ||AN z + res||^2 + sigma/2 ||z||^2`` s.t. ``W (x_bar + N z) <= lim``, with
-    ``WN = W N`` and ``Wx = W x_bar``. Returns ``z``, or ``None`` when quadprog refuses.
+    ``WN = W N`` and ``Wx = W x_bar``. Returns ``(z, solver)``, ``(None, "")`` when they refuse.
     """
     Q, p, C_hat, d_hat = level_qp_arrays(AN, res, np.zeros((0, AN.shape[1])), np.zeros(0), WN, lim - Wx, sigma)
-    z = _quadprog(Q, p, C_hat, d_hat)
-    return z if z is not None and np.isfinite(z).all() else None
+    return _dense_qp(Q, p, C_hat, d_hat)
 
 
-def _quadprog(Q, p, C_hat, d_hat) -> np.ndarray | None:
-    """quadprog on ``min 1/2 xi^T Q xi + p^T xi`` s.t. ``C_hat xi <= d_hat``; ``None`` if it refuses."""
+def _dense_qp(Q, p, C_hat, d_hat) -> tuple[np.ndarray | None, str]:
+    """``min 1/2 xi^T Q xi + p^T xi`` s.t. ``C_hat xi <= d_hat`` by
+    :func:`hompc.backends.quadprog_backend.dense_qp`: ``(xi, solver)``, ``(None, "")`` if it refuses."""
     try:
-        if C_hat.shape[0] == 0:
-            return quadprog.solve_qp(Q, -p)[0]
-        return quadprog.solve_qp(Q, -p, np.ascontiguousarray(-C_hat.T), -d_hat, 0)[0]
-    except ValueError:
-        return None
+        return dense_qp(Q, p, C_hat, d_hat)
+    except QPFailure:
+        return None, ""
 
 
 def full(i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts):
@@ -310,8 +308,8 @@ def relaxed(i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts, seed=None, 
 
     ``held_x`` is ``held_C x_bar`` and ``held_N`` is ``held_C N`` when the caller has them.
     ``eq_only = (A N, A x_bar - b)`` for a level of equalities already multiplied out by the
-    closed form: with the quadprog backend the rounds then call quadprog on eqs. (9)-(12)
-    directly (no slack block).
+    closed form: with the default (quadprog) backend the rounds then call the dense solvers on
+    eqs. (9)-(12) directly (no slack block, :func:`equality_level_qp`).
 
     Returns ``(z, hold tolerance used, solver name)``.
     """
@@ -330,11 +328,11 @@ def relaxed(i, A, b, C, d, x_bar, N, held_C, held_bound, keep, opts, seed=None, 
         if 2 * (int(np.count_nonzero(work_h)) + int(np.count_nonzero(work_c))) > total:
             break  # most rows are in: the full QP costs about the same
         if direct:
-            tol_used, solver = opts.hold_tolerance, "quadprog"
+            tol_used = opts.hold_tolerance
             lim = held_bound[work_h] + tol_used * scale[work_h]
-            z = quadprog_equality_level(*eq_only, held_N[work_h], lim, held_x[work_h], opts.sigma)
+            z, solver = equality_level_qp(*eq_only, held_N[work_h], lim, held_x[work_h], opts.sigma)
             if z is None:
-                break  # quadprog refused: the full QP decides, with its retry ladder
+                break  # the dense solvers refused: the full QP decides, with its retry ladder
         else:
             try:
                 z, tol_used, solver = full(i, A, b, C[work_c], d[work_c], x_bar, N, held_C, held_bound, work_h, opts)

@@ -69,7 +69,8 @@ CROSS_MACHINE_RTOL = 1e-6
 #: (``CROSS_MACHINE_RTOL``) until it is captured again on its kind of machine (``--this-machine``),
 #: so such a change does not need every kind of machine at hand. 1: the answers of every
 #: reference captured up to commit 26158f3 (a reference without a version is of version 1).
-ANSWERS_VERSION = 1
+#: 2: the default backend's dense QPs solved by DAQP first, quadprog behind it.
+ANSWERS_VERSION = 2
 
 #: Solver settings of the cases: every hierarchy with the defaults; random ones also without
 #: shortcuts and without the block split (the reference paths).

@@ -1,0 +1,127 @@
+"""The dense QPs of the default backend: DAQP first, quadprog behind it in a child with a time limit.
+
+quadprog has no iteration limit. On a degenerate level QP captured from the 50-robot mixed circle
+swap (72 variables, 63 rows of lengths 0.05 to 1.4; ``tests/data/quadprog_cycling_qp.npz``) its
+active set cycles without end. DAQP solves it; quadprog alone on it is cut off and reported.
+"""
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import quadprog
+
+from hompc.backends import QPFailure, QPInfeasible
+from hompc.backends import quadprog_backend as qb
+
+CYCLING_QP = Path(__file__).parent / "data" / "quadprog_cycling_qp.npz"
+
+
+def _cycling_qp():
+    f = np.load(CYCLING_QP)
+    return f["Q"], f["p"], f["C"], f["d"]
+
+
+def _random_qp(seed: int, n: int = 12, mi: int = 20, me: int = 3):
+    rng = np.random.default_rng(seed)
+    M = rng.normal(size=(n + 2, n))
+    Q = M.T @ M + 1e-6 * np.eye(n)
+    p = rng.normal(size=n) * 3
+    G = rng.normal(size=(mi, n)) * rng.uniform(0.05, 2.0, size=(mi, 1))
+    h = rng.uniform(0.0, 0.5, size=mi)
+    E = rng.normal(size=(me, n))
+    f = rng.normal(size=me) * 0.1
+    return Q, p, G, h, E, f
+
+
+def _quadprog_reference(Q, p, G, h, E, f):
+    C = np.vstack([E, -G]).T
+    b = np.concatenate([f, -h])
+    return quadprog.solve_qp(0.5 * (Q + Q.T), -p, np.ascontiguousarray(C), b, E.shape[0])[0]
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_daqp_answers_with_quadprogs_optimum(seed):
+    Q, p, G, h, E, f = _random_qp(seed)
+    xi, solver = qb.dense_qp(Q, p, G, h, E, f)
+    assert solver == "daqp"
+    exact = _quadprog_reference(Q, p, G, h, E, f)
+    np.testing.assert_allclose(xi, exact, rtol=0, atol=1e-8 * max(1.0, np.abs(exact).max()))
+    assert np.max(G @ xi - h) <= 1e-9 and np.max(np.abs(E @ xi - f)) <= 1e-9
+
+
+def test_the_qp_that_made_quadprog_cycle_is_solved_by_daqp():
+    Q, p, C, d = _cycling_qp()
+    xi, solver = qb.dense_qp(Q, p, C, d)
+    assert solver == "daqp"
+    assert np.max(C @ xi - d) <= 1e-9 * max(1.0, np.abs(d).max())
+    # the optimum: the QP with its active rows as equalities has the same minimiser
+    active = np.flatnonzero(d - C @ xi <= 1e-9 * np.maximum(1.0, np.abs(d)))
+    n, m = Q.shape[0], active.size
+    K = np.block([[0.5 * (Q + Q.T), C[active].T], [C[active], np.zeros((m, m))]])
+    sol = np.linalg.lstsq(K, np.concatenate([-p, d[active]]), rcond=None)[0]
+    np.testing.assert_allclose(sol[:n], xi, rtol=0, atol=1e-6 * max(1.0, np.abs(xi).max()))
+    assert np.all(sol[n:] >= -1e-6)  # and its multipliers are those of an optimum
+
+
+def test_quadprog_cycling_on_it_is_cut_off_and_reported():
+    """quadprog alone on the captured QP does not finish: its child is killed at the limit."""
+    Q, p, C, d = _cycling_qp()
+    args = (0.5 * (Q + Q.T), -p, np.ascontiguousarray(-C.T), -d, 0)
+    start = time.perf_counter()
+    kind, message = qb._quadprog_limited(args, 1.0)
+    assert time.perf_counter() - start < 10.0
+    assert kind == "error" and "did not finish within 1 s" in message and "cycling" in message
+
+
+def test_when_daqp_declines_quadprog_answers(monkeypatch):
+    Q, p, G, h, E, f = _random_qp(3)
+    monkeypatch.setattr(qb, "_daqp", lambda *args: (None, "daqp: declined (test)"))
+    xi, solver = qb.dense_qp(Q, p, G, h, E, f)
+    assert solver == "quadprog"
+    np.testing.assert_array_equal(xi, _quadprog_reference(Q, p, G, h, E, f))  # the same call, in a child
+
+
+def test_both_failing_is_an_error_that_names_both(monkeypatch):
+    Q, p, C, d = _cycling_qp()
+    monkeypatch.setattr(qb, "_daqp", lambda *args: (None, "daqp: declined (test)"))
+    monkeypatch.setattr(qb, "quadprog_seconds", lambda n, m: 0.5)
+    with pytest.raises(
+        QPFailure,
+        match=r"daqp: declined \(test\); quadprog: did not finish within 0.5 s.*n=72, 0 equalities, 63 inequalities",
+    ):
+        qb.dense_qp(Q, p, C, d)
+
+
+def test_inconsistent_rows_are_infeasible_and_say_so():
+    Q, p = np.eye(2), np.zeros(2)
+    G = np.array([[1.0, 0.0], [-1.0, 0.0]])
+    h = np.array([-1.0, -1.0])  # x_0 <= -1 and x_0 >= 1
+    with pytest.raises(
+        QPInfeasible, match=r"daqp: exit flag -1 \(infeasible\).*quadprog: constraints are inconsistent"
+    ):
+        qb.dense_qp(Q, p, G, h)
+
+
+def test_a_near_singular_hessian_goes_to_quadprog():
+    """Eigenvalues of Q from 1e-12 to 1 (V-A2's weighted QP with sigma = 1e-12): DAQP refuses it
+    (no proximal regularisation, whose answer was far off), quadprog answers."""
+    rng = np.random.default_rng(1)
+    U = np.linalg.qr(rng.normal(size=(6, 6)))[0]
+    Q = U @ np.diag([1e-12, 1e-12, 1e-3, 0.1, 0.5, 1.0]) @ U.T
+    p = rng.normal(size=6)
+    G, h = rng.normal(size=(4, 6)), rng.uniform(0.1, 1.0, size=4)
+    E, f = rng.normal(size=(1, 6)), np.zeros(1)
+    xi, solver = qb.dense_qp(Q, p, G, h, E, f)
+    assert solver == "quadprog"
+    np.testing.assert_array_equal(xi, _quadprog_reference(Q, p, G, h, E, f))
+
+
+def test_the_backend_reports_who_answered():
+    from hompc import solve_hierarchical
+    from hompc.examples import planar_tasks
+
+    sol = solve_hierarchical(planar_tasks(), backend="quadprog")
+    assert {lev.solver for lev in sol.levels} <= {"", "closed form", "daqp", "quadprog"}
+    assert "daqp" in {lev.solver for lev in sol.levels}
