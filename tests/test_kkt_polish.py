@@ -109,3 +109,28 @@ def test_a_captured_degenerate_jam_is_solved_by_the_kkt_step():
     assert solver == "piqp (sparse) + KKT"
     assert np.max((G @ xi - rhs) / np.maximum(1.0, np.abs(rhs))) <= 1e-9
     np.testing.assert_allclose(xi, exact, rtol=0, atol=1e-8 * max(1.0, np.abs(exact).max()))
+
+
+@pytest.mark.parametrize("duplicates", [0, 60])
+def test_where_every_face_fails_the_dense_solvers_decide(duplicates, monkeypatch):
+    """No KKT face accepted: with at most SPARSE_QP_ROW_HEAVY rows per variable the whole QP goes
+    to the dense solvers, with more they start from the rows PIQP found active; both end at the optimum."""
+    import hompc.hqp.components as components
+
+    Q, p, G, rhs = _random_qp(4, duplicates=duplicates)
+    heavy = G.shape[0] > components.SPARSE_QP_ROW_HEAVY * Q.shape[0]
+    assert heavy == bool(duplicates)
+    calls = []
+    real_polish = components._polish
+
+    def spy(*args, **kwargs):
+        calls.append(1)
+        return real_polish(*args, **kwargs)
+
+    monkeypatch.setattr(components, "_kkt_polish", lambda *args: None)
+    monkeypatch.setattr(components, "_polish", spy)
+    exact = _quadprog(Q.toarray(), p, G.toarray(), rhs)
+    xi, solver = _piqp_polished(Q, p, G, rhs, floor=1e-6)
+    assert solver == "piqp (sparse) + daqp"
+    assert len(calls) == int(heavy)
+    np.testing.assert_allclose(xi, exact, rtol=0, atol=1e-8 * max(1.0, np.abs(exact).max()))

@@ -206,3 +206,27 @@ def test_components_fall_back_to_the_backend_with_the_same_optimum(monkeypatch):
     assert _per_level_gap(sparse, dense) <= 1e-6
     assert max(work) >= components.SPARSE_QP_MIN_WORK, "no large component went to the backend"
     assert min(work) < components.SPARSE_QP_MIN_WORK, "no small component went to the backend"
+
+
+def test_held_rows_near_their_bounds_join_around_piqp_components(monkeypatch):
+    """After a round with a large (PIQP) component, held rows within NEAR_ROWS of their bounds that
+    touch it join the working set early; the optimum stays the dense steps' one."""
+    import hompc.hqp.components as components
+
+    hierarchy = _jam()
+    dense = solve_hierarchical(hierarchy, sparse=False)
+    monkeypatch.setattr(components, "SPARSE_QP_MIN_WORK", 1e5)  # the jam's components count as large
+    monkeypatch.setattr(components, "SPARSE_QP_ROW_HEAVY_WORK", 1e5)
+    joined = []
+    real_add_near = components._SparseLevel.add_near
+
+    def counting(self, near):
+        before = int(np.count_nonzero(self.work_h))
+        real_add_near(self, near)
+        joined.append(int(np.count_nonzero(self.work_h)) - before)
+
+    monkeypatch.setattr(components._SparseLevel, "add_near", counting)
+    sparse = solve_hierarchical(hierarchy, sparse=True)
+    sparse.check_priority()
+    assert _per_level_gap(sparse, dense) <= 1e-6
+    assert sum(joined) > 0, "no near row joined"

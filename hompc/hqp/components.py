@@ -30,6 +30,11 @@ __all__ = ["SPARSE_ROUNDS", "solve_sparse_level", "row_keys", "components_closed
 SPARSE_ROUNDS = 200
 """Rounds of constraint generation in :func:`solve_sparse_level` before every row is put in."""
 
+NEAR_ROWS = 0.05
+"""Held rows within this (relative to ``max(1, |bound|)``) of their bounds at a round's answer join
+the working set with the violated ones, if they touch a component that PIQP solved in that round
+(see :func:`solve_sparse_level`)."""
+
 
 def solve_sparse_level(w) -> LevelAnswer:
     """The level QP of one large sparse block (:class:`hompc.hqp.sparse.SparseBlock` ``w``).
@@ -46,7 +51,13 @@ def solve_sparse_level(w) -> LevelAnswer:
     only when none is left, the rows that join components (e.g. collision rows between robots
     whose own limits already hold). Adding rows in that order keeps the components small. The
     end is the same whatever the order, since the loop stops only when no row left out is
-    violated; a component whose rows did not change keeps its answer.
+    violated; a component whose rows did not change keeps its answer. A large component is
+    solved again from scratch by PIQP in every round its rows change, so with the violated rows
+    the held rows that touch it and lie within ``NEAR_ROWS`` of their bounds join too: they are
+    the likely violations of the next round. Measured side by side on the omni swaps (``bench
+    versus`` against 7926190, with the whole-QP fallback of :func:`_piqp_polished`): p95 step 0.83
+    (40 robots), 0.90 (100) and 0.82 (200); the 50-robot mixed swap, whose components are small,
+    1.04 (noise). Joining every near row, not only those of PIQP's components, doubled its p95.
 
     **Warm start** (``opts.warm``, a dict kept across MPC steps): the final working rows are
     remembered under the level, by :func:`row_keys`; the next call seeds the working set with
@@ -80,12 +91,14 @@ def solve_sparse_level(w) -> LevelAnswer:
     for _ in range(SPARSE_ROUNDS):
         z, labels = lv.round()
         dx = z if N is None else N @ z
-        add_h = ~lv.work_h & lv.movable & (held_x + w.held(h) @ dx > bound + tol * scale)
+        Hx = held_x + w.held(h) @ dx
+        add_h = ~lv.work_h & lv.movable & (Hx > bound + tol * scale)
         add_c = ~lv.work_c & (own_x + C @ dx > d)
         if not (add_h.any() or add_c.any()):
             lv.remember(keys)
             return LevelAnswer(z, tol, ", ".join(sorted(lv.solvers)), None, dx)
         lv.add(add_h, add_c, labels)
+        lv.add_near(Hx > bound - NEAR_ROWS * scale)
     lv.work_h = lv.movable.copy()
     lv.work_c[:] = True
     z, _ = lv.round()
@@ -113,6 +126,7 @@ class _SparseLevel:
         self.memo: dict = {}
         self.solvers: set = set()
         self._fixed = None  # labels of the coordinates by N and M (see joined)
+        self.big = np.zeros(w.nz, dtype=bool)  # the coordinates of the last round's PIQP components
 
     def round(self):
         """The level QP with the working rows, by components; ``(z, component label of each coordinate)``."""
@@ -129,6 +143,7 @@ class _SparseLevel:
             self.w.opts,
             self.memo,
             (rows_c, rows_h),
+            big=self.big,
         )
         self.solvers |= used
         return z, self.joined(CN, HN)
@@ -180,6 +195,18 @@ class _SparseLevel:
         _local_first(labels, (self.HN, add_h), (self.CN, add_c))
         self.work_h |= add_h
         self.work_c |= add_c
+
+    def add_near(self, near: np.ndarray) -> None:
+        """Held rows ``near`` their bounds join the working set if they touch a component PIQP solved."""
+        if not self.big.any():
+            return
+        rows = np.flatnonzero(near & ~self.work_h & self.movable)
+        if rows.size:
+            sub = take_rows(self.HN, rows)
+            touches = np.bincount(
+                np.repeat(np.arange(rows.size), np.diff(sub.indptr)), weights=self.big[sub.indices], minlength=rows.size
+            )
+            self.work_h[rows[touches > 0]] = True
 
 
 _KEY_WEIGHTS = np.random.default_rng(20250101).integers(1, 2**62, size=4096, dtype=np.int64)
@@ -485,7 +512,7 @@ SPARSE_QP_EPS = 1e-9
 """Absolute tolerance of PIQP on a large component (enough to name its active rows; see :func:`_piqp_polished`)."""
 
 
-def solve_components(i, M, res, CN, gap, HN, held_gap, opts, memo=None, ids=None):
+def solve_components(i, M, res, CN, gap, HN, held_gap, opts, memo=None, ids=None, big=None):
     """The level QP (8) in the free coordinates ``z``, solved by its independent components.
 
     ``min 1/2 ||M z + res||^2 + sigma/2 ||z||^2 + 1/2 ||mu||^2`` s.t. ``CN z - mu <= gap``,
@@ -500,6 +527,7 @@ def solve_components(i, M, res, CN, gap, HN, held_gap, opts, memo=None, ids=None
 
     ``memo`` (a dict) keeps each component's answer under its columns and the row ids ``ids =
     (own row ids, held row ids)``: a component met again with the same rows keeps its answer.
+    ``big`` (bool, (nz,)), if given, is set where the coordinates of a large component lie.
 
     Returns ``(z, the names of the solvers that answered)``.
     """
@@ -515,8 +543,12 @@ def solve_components(i, M, res, CN, gap, HN, held_gap, opts, memo=None, ids=None
     work = variables.astype(float) ** 2 * rows
     heavy = rows > SPARSE_QP_ROW_HEAVY * variables
     large = work >= np.where(heavy, SPARSE_QP_ROW_HEAVY_WORK, SPARSE_QP_MIN_WORK)
+    if big is not None:
+        big[:] = False
     for c in np.flatnonzero(moving & large):
         cols = np.flatnonzero(labels == c)
+        if big is not None:
+            big[cols] = True
         _solve_big(i, M, res, CN, gap, HN, held_gap, opts, cols, z, used, memo, ids)
     small = np.flatnonzero(moving & ~large)
     if small.size:
@@ -611,9 +643,13 @@ def _piqp_polished(Q, p, G, rhs, *, floor: float) -> tuple[np.ndarray | None, st
     if it passes that function's check: every row holds, and its negative multipliers are too
     small to move the optimum by more than ``KKT_NEAR`` (``floor``: a lower bound on the
     eigenvalues of ``Q``, ``min(sigma, 1)`` for eq. 9), or, at a degenerate vertex, it lies
-    within ``KKT_NEAR`` of PIQP's answer. If the check fails, the dense solvers solve with the rows
-    PIQP found active, and rows its answer violates join, as in constraint generation
-    (:func:`_polish`).
+    within ``KKT_NEAR`` of PIQP's answer. If the check fails, the dense solvers decide. With at
+    most ``SPARSE_QP_ROW_HEAVY`` rows per variable they solve the whole QP. Such a failure means
+    that PIQP's answer was poor (measured: 1e-4 to 3e-3 off in the flat directions that only
+    ``sigma`` curves, on components of 240-280 variables and 270-400 rows of the 200-robot omni
+    swap), so its active rows are a poor start: quadprog took 14-27 ms on the whole QP against
+    45-79 ms from them. With more rows per variable they solve with the rows PIQP found active,
+    and rows their answer violates join, as in constraint generation (:func:`_polish`).
 
     Returns ``(xi, the solvers that answered)``, ``xi = None`` if PIQP and the dense solvers fail.
     """
@@ -627,6 +663,9 @@ def _piqp_polished(Q, p, G, rhs, *, floor: float) -> tuple[np.ndarray | None, st
     exact = _kkt_polish(Q, p, G, rhs, xi, lam, floor)
     if exact is not None:
         return exact, "piqp (sparse) + KKT"
+    if G.shape[0] <= SPARSE_QP_ROW_HEAVY * Q.shape[0]:  # few rows per variable: the whole QP, dense
+        whole, solver = _dense_qp(Q.toarray(), p, G.toarray(), rhs)
+        return whole, f"piqp (sparse) + {solver or 'dense'}"
     active = rhs - G @ xi <= 1e-6 * np.maximum(1.0, np.abs(rhs))
     exact, solver = _polish(Q.toarray(), p, G, rhs, active)
     return exact, f"piqp (sparse) + {solver}"
