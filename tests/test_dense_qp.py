@@ -75,6 +75,19 @@ def test_quadprog_cycling_on_it_is_cut_off_and_reported():
     assert kind == "error" and "did not finish within 1 s" in message and "cycling" in message
 
 
+def test_after_a_cut_off_the_next_quadprog_call_gets_a_new_worker():
+    Q, p, C, d = _cycling_qp()
+    kind, _ = qb._quadprog_limited((0.5 * (Q + Q.T), -p, np.ascontiguousarray(-C.T), -d, 0), 0.5)
+    assert kind == "error" and qb._WORKER.pid is None  # the worker was killed
+    kind, x = qb._quadprog_limited((np.eye(2), np.array([1.0, 2.0])), 5.0)
+    assert kind == "x"
+    np.testing.assert_array_equal(x, [1.0, 2.0])
+    first = qb._WORKER.pid
+    kind, message = qb._quadprog_limited((np.eye(1), np.zeros(1), np.array([[1.0, -1.0]]), np.ones(2), 0), 5.0)
+    assert kind == "error" and "inconsistent" in message  # x >= 1 and x <= -1 (quadprog's own message)
+    assert qb._WORKER.pid == first  # a refusal leaves the worker in place
+
+
 def test_when_daqp_declines_quadprog_answers(monkeypatch):
     Q, p, G, h, E, f = _random_qp(3)
     monkeypatch.setattr(qb, "_daqp", lambda *args: (None, "daqp: declined (test)"))

@@ -3,8 +3,7 @@
 Every dense QP of the solver goes through :func:`dense_qp`: the backend's level and weighted QPs
 and the direct calls of the fast paths (:mod:`hompc.hqp.level_qp`, :mod:`hompc.hqp.components`).
 Two dual active-set solvers of strictly convex dense QPs stand behind it, both exact up to
-round-off (they agree to about 2e-9, relative, on the level QPs of the paper's scenarios and the
-circle swaps):
+round-off (see below for how closely they agree):
 
 1. **DAQP** (Arnstroem, Bemporad, Axehill), with tight tolerances (:data:`DAQP_OPTIONS`). It has an
    iteration limit and detects its own cycling, so it always returns, with an exit flag.
@@ -14,15 +13,21 @@ circle swaps):
    without end inside one call. Four circle-swap trajectories met such a QP in December 2026, an
    18-variable one (200-robot omni swap), a 72-variable one with 63 rows (50-robot mixed swap, kept
    as ``tests/data/quadprog_cycling_qp.npz``: DAQP solves it in 24 iterations) and two more. So it
-   runs in a child process (``os.fork``) with a time limit (:func:`quadprog_seconds`); a call that
-   does not finish is killed and reported, never waited for.
+   runs in a worker process (forked once, when first needed) with a time limit per call
+   (:func:`quadprog_seconds`); a call that does not finish gets the worker killed and is reported,
+   never waited for.
 
 Measured on the captured dense QPs of V-A1, V-B1, V-B2 and the 20-robot mixed and 40-robot omni
 swaps (``OPENBLAS_NUM_THREADS=1``, this 2-core AMD EPYC): DAQP takes 0.46-0.69 of quadprog's time,
-the Python call included. It stopped without an answer on 1 of 4,827 QPs of the mixed swap
-(cycling at 1e-10, 35 variables); quadprog solved that one. (At DAQP's default tolerances it also
-answers, but its answer violates rows by 5e-9 and, with ``sigma = 1e-6`` in the cost, lies 2 %
-from the optimum: tight tolerances and quadprog behind them keep the answers exact.)
+the Python call included. Over whole circle swaps quadprog answered 1 of 5,646 dense QPs (20 mixed
+robots), 16 of 33,345 (50 mixed: 9 DAQP answers that violated a row by up to 2e-7, 5 "infeasible",
+2 cycling), 1 of 3,660 (40 omni) and 33 of 39,786 (100 omni, all DAQP cycling). (At DAQP's default
+tolerances it also answers where it cycles at tight ones, but on a captured 35-variable QP that
+answer violated rows by 5e-9 and, with ``sigma = 1e-6`` in the cost, lay 2 % from the optimum.)
+Where both answer, they agree to about 2e-9 (relative) on most QPs. On the degenerate ones, where
+``sigma`` is the only curvature in some directions and a row's multiplier is up to 100, they can
+differ by up to 3e-6: there a violation of 1e-14 (quadprog's round-off) moves the minimiser by
+about that much, so neither answer is closer to the optimum than the QP's conditioning allows.
 
 A failure is an exception: :class:`~hompc.backends.QPInfeasible` when the solvers found the rows
 inconsistent (the solver layer then widens its hold margin), :class:`~hompc.backends.QPFailure`
@@ -158,42 +163,113 @@ def _daqp(Q, p, A, upper, meq: int) -> tuple[np.ndarray | None, str]:
 
 
 def _quadprog_limited(args: tuple, seconds: float) -> tuple[str, object]:
-    """``quadprog.solve_qp(*args)`` in a forked child, killed after ``seconds``.
+    """``quadprog.solve_qp(*args)`` in the worker process (:class:`_Worker`), given up after ``seconds``.
 
     Returns ``("x", answer)`` or ``("error", message)``. Without ``os.fork`` (not POSIX) the
     call runs in this process, without a limit.
     """
     if not hasattr(os, "fork"):
         return _quadprog_call(args)
-    read_end, write_end = os.pipe()
-    pid = os.fork()
-    if pid == 0:  # the child: solve, send, leave without running any of the parent's exit code
+    return _WORKER.solve(args, seconds)
+
+
+class _Worker:
+    """A child process that runs quadprog on the QPs it is sent, one at a time.
+
+    Forked when first needed (and again in a process forked from this one), so a call costs a
+    round trip through two pipes (about 0.1 ms for these sizes) instead of a fork (4 ms in a
+    process of 400 MB, measured). A call that runs past its limit gets the worker killed; the
+    next call forks a new one. The worker ends when this process closes its pipe.
+    """
+
+    def __init__(self) -> None:
+        self.pid = None
+        self.owner = None
+        self.send_fd = self.recv_fd = -1
+
+    def solve(self, args: tuple, seconds: float) -> tuple[str, object]:
+        if self.pid is None or self.owner != os.getpid():
+            self._start()
+        deadline = time.monotonic() + seconds
         try:
-            os.close(read_end)
-            data = pickle.dumps(_quadprog_call(args))
-            with os.fdopen(write_end, "wb") as out:
-                out.write(data)
-        finally:
-            os._exit(0)
-    os.close(write_end)
-    chunks = []
-    deadline = time.monotonic() + seconds
-    try:
-        while True:
-            ready, _, _ = select.select([read_end], [], [], max(0.0, deadline - time.monotonic()))
-            if not ready:
-                os.kill(pid, signal.SIGKILL)
+            _send(self.send_fd, pickle.dumps(args, protocol=pickle.HIGHEST_PROTOCOL))
+            reply = _receive(self.recv_fd, deadline)
+        except OSError:
+            reply = None
+        if reply is None:
+            late = time.monotonic() >= deadline
+            self._stop()
+            if late:
                 return "error", f"did not finish within {seconds:.3g} s (it has no iteration limit: cycling)"
-            chunk = os.read(read_end, 1 << 16)
-            if not chunk:
-                break
-            chunks.append(chunk)
-    finally:
-        os.close(read_end)
-        os.waitpid(pid, 0)
-    if not chunks:
-        return "error", "its process ended without an answer"
-    return pickle.loads(b"".join(chunks))
+            return "error", "its worker process ended without an answer"
+        return pickle.loads(reply)
+
+    def _start(self) -> None:
+        down_r, down_w = os.pipe()
+        up_r, up_w = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the worker: serve until the pipe closes, then leave without the parent's exit code
+            try:
+                os.close(down_w)
+                os.close(up_r)
+                _serve(down_r, up_w)
+            finally:
+                os._exit(0)
+        os.close(down_r)
+        os.close(up_w)
+        self.pid, self.owner, self.send_fd, self.recv_fd = pid, os.getpid(), down_w, up_r
+
+    def _stop(self) -> None:
+        try:
+            os.kill(self.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+        os.waitpid(self.pid, 0)
+        os.close(self.send_fd)
+        os.close(self.recv_fd)
+        self.pid = None
+
+
+_WORKER = _Worker()
+
+
+def _serve(read_fd: int, write_fd: int) -> None:
+    """The worker's loop: a QP's arguments in, ``_quadprog_call``'s reply out, until end of input."""
+    while True:
+        message = _receive(read_fd, None)
+        if message is None:
+            return
+        _send(write_fd, pickle.dumps(_quadprog_call(pickle.loads(message)), protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def _send(fd: int, data: bytes) -> None:
+    """One message: its length (8 bytes) and its bytes."""
+    view = memoryview(len(data).to_bytes(8, "little") + data)
+    while view:
+        view = view[os.write(fd, view) :]
+
+
+def _receive(fd: int, deadline: float | None) -> bytes | None:
+    """One message of :func:`_send`, or ``None`` at end of input or past ``deadline`` (monotonic time)."""
+    head = _read_exactly(fd, 8, deadline)
+    if head is None:
+        return None
+    return _read_exactly(fd, int.from_bytes(head, "little"), deadline)
+
+
+def _read_exactly(fd: int, size: int, deadline: float | None) -> bytes | None:
+    chunks, left = [], size
+    while left:
+        if deadline is not None:
+            ready, _, _ = select.select([fd], [], [], max(0.0, deadline - time.monotonic()))
+            if not ready:
+                return None
+        chunk = os.read(fd, min(left, 1 << 20))
+        if not chunk:
+            return None
+        chunks.append(chunk)
+        left -= len(chunk)
+    return b"".join(chunks)
 
 
 def _quadprog_call(args: tuple) -> tuple[str, object]:
