@@ -94,3 +94,16 @@ def test_fast_path_ablation_solves_the_same_problems_both_ways():
     assert out["hierarchies"] == 3
     assert out["max_dx"] < 1e-9 and out["max_gap"] < 1e-9
     assert out["fast_ms"] > 0 and out["reference_ms"] > 0
+
+
+def test_bench_dense_times_both_solvers_on_the_same_qps():
+    from hompc.bench.dense import bench_dense, format_dense
+
+    (record,) = bench_dense(["V-A1"], repeats=1)
+    assert record["scenario"] == "conflicting-goals" and record["qps"] > 100
+    assert record["daqp_ms"] > 0 and record["quadprog_ms"] > 0
+    assert record["ratio"] == pytest.approx(record["daqp_ms"] / record["quadprog_ms"])
+    assert record["gap_max"] < 1e-6  # the same optima
+    assert "V-A1" in format_dense([record])
+    with pytest.raises(ValueError, match="unknown bench dense case"):
+        bench_dense(["V-Z9"])

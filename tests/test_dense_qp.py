@@ -107,6 +107,23 @@ def test_both_failing_is_an_error_that_names_both(monkeypatch):
         qb.dense_qp(Q, p, C, d)
 
 
+def test_an_answer_beyond_a_short_rows_bound_goes_to_quadprog():
+    """A level QP of the 20-robot mixed swap (4 variables, 16 rows): three held rows of norm 4e-9 bound
+    x_0 from below. DAQP left them out of account: it violated them by only 4e-10, within the relative
+    check, but lay 0.1 beyond their bounds, 13 % from the optimum. The distance check refuses it."""
+    f = np.load(Path(__file__).parent / "data" / "short_rows_qp.npz")
+    Q, p, A, u = f["Q"], f["p"], f["A"], f["u"]
+    norms = np.linalg.norm(A, axis=1)
+    assert norms.min() < 1e-8  # the short rows
+    x, note = qb._daqp(0.5 * (Q + Q.T), p, np.ascontiguousarray(A), u, 0)
+    assert x is None and "beyond it relative to max(1, |x|)" in note
+    xi, solver = qb.dense_qp(Q, p, A, u)
+    assert solver == "quadprog"
+    exact = _quadprog_reference(Q, p, A, u, np.zeros((0, 4)), np.zeros(0))
+    np.testing.assert_array_equal(xi, exact)
+    assert np.max((A @ xi - u) / norms) <= 1e-9  # within 1e-9 of every bound, short rows too
+
+
 def test_inconsistent_rows_are_infeasible_and_say_so():
     Q, p = np.eye(2), np.zeros(2)
     G = np.array([[1.0, 0.0], [-1.0, 0.0]])

@@ -17,11 +17,14 @@ round-off (see below for how closely they agree):
    (:func:`quadprog_seconds`); a call that does not finish gets the worker killed and is reported,
    never waited for.
 
-Measured on the captured dense QPs of V-A1, V-B1, V-B2 and the 20-robot mixed and 40-robot omni
-swaps (``OPENBLAS_NUM_THREADS=1``, this 2-core AMD EPYC): DAQP takes 0.46-0.69 of quadprog's time,
-the Python call included. Over whole circle swaps quadprog answered 1 of 5,646 dense QPs (20 mixed
-robots), 16 of 33,345 (50 mixed: 9 DAQP answers that violated a row by up to 2e-7, 5 "infeasible",
-2 cycling), 1 of 3,660 (40 omni) and 33 of 39,786 (100 omni, all DAQP cycling). (At DAQP's default
+Measured by ``python -m hompc bench dense`` (``bench/dense.json``: every dense QP of one run each,
+best of 3 solves, ``OPENBLAS_NUM_THREADS=1``, this 2-core AMD EPYC with AVX-512): on the small QPs of
+the paper's scenarios DAQP with its check of the answer takes longer than quadprog, 1.64 (V-A1)
+and 1.56 (V-B1) times, about 5 us more per QP, the Python calls of the check; 1.02 on V-B2 and 1.03
+on the 20-robot mixed swap; 0.62 on the 40-robot omni swap, whose QPs are larger. That is the price
+of an iteration limit, under 2 % of a V-A1 run. Over whole circle swaps quadprog answered 3 of 5,613
+dense QPs (20 mixed robots), 78 of 33,323 (50 mixed: 71 DAQP answers refused by the check, 7
+"infeasible"), 2 of 3,660 (40 omni) and 41 of 37,300 (100 omni: 32 DAQP cycling, 9 refused). (At DAQP's default
 tolerances it also answers where it cycles at tight ones, but on a captured 35-variable QP that
 answer violated rows by 5e-9 and, with ``sigma = 1e-6`` in the cost, lay 2 % from the optimum.)
 Where both answer, they agree to about 2e-9 (relative) on most QPs. On the degenerate ones, where
@@ -62,7 +65,11 @@ to 1) that answer was up to 100 % off quadprog's; without it DAQP refuses ("non-
 quadprog, whose factorisation copes, answers."""
 
 ANSWER_TOL = 1e-9
-"""Largest violation of a row (relative to ``max(1, |bound|)``) a DAQP answer may have; else quadprog decides."""
+"""Largest violation of a row (relative to ``max(1, |bound|)``) a DAQP answer may have, and largest
+distance beyond a row's bound (relative to ``max(1, |x|)``); else quadprog decides. The distance
+matters for short rows: on a QP of the 20-robot mixed swap DAQP left three rows of norm 4e-9 (held
+rows that barely touch the free directions) out of account, violating them by only 4e-10 but lying
+0.1 beyond their bounds, an answer 13 % from quadprog's."""
 
 _DAQP_INF = 1e30
 _DAQP_FLAGS = {
@@ -152,13 +159,20 @@ def _daqp(Q, p, A, upper, meq: int) -> tuple[np.ndarray | None, str]:
     x = np.asarray(x, dtype=float)
     if not np.isfinite(x).all():
         return None, "daqp: non-finite answer"
-    if m:
-        over = (A @ x - upper) / np.maximum(1.0, np.abs(upper))
+    if m:  # each row within ANSWER_TOL of its bound, relative to max(1, |bound|) and, as a distance, to max(1, |x|)
+        excess = A @ x
+        excess -= upper
         if meq:
-            over[:meq] = np.abs(over[:meq])
-        worst = float(over.max())
-        if worst > ANSWER_TOL:
-            return None, f"daqp: answer violates a row by {worst:.2g} (relative)"
+            np.abs(excess[:meq], out=excess[:meq])
+        if excess.max() > 0.0:  # rows on the wrong side, most by round-off
+            reach = max(1.0, np.abs(x).max()) * np.sqrt(np.einsum("ij,ij->i", A, A))
+            limit = ANSWER_TOL * np.minimum(np.maximum(1.0, np.abs(upper)), reach)
+            if np.any(excess > limit):
+                k = int(np.argmax(excess - limit))
+                return None, (
+                    f"daqp: answer violates row {k} by {excess[k]:.2g} (bound {upper[k]:.3g}, "
+                    f"{excess[k] / max(reach[k], 1e-300):.2g} beyond it relative to max(1, |x|))"
+                )
     return x, ""
 
 

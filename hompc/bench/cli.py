@@ -1,4 +1,4 @@
-"""The command line: ``python -m hompc bench table2|rtf|solvers|authors|versus`` and ``python -m hompc.bench``,
+"""The command line: ``python -m hompc bench table2|rtf|solvers|dense|authors|versus`` and ``python -m hompc.bench``,
 including the internal ``_case JSON`` entry that a fresh process of :func:`~hompc.bench.runner.run_case` runs."""
 
 from __future__ import annotations
@@ -36,6 +36,10 @@ def _child(case: dict) -> list[dict]:
         return [_swap_child(case)]
     if kind == "solvers":
         return _solvers_child(case)
+    if kind == "dense":
+        from hompc.bench.dense import _dense_child
+
+        return [_dense_child(case)]
     raise ValueError(f"unknown benchmark case kind {kind!r}")
 
 
@@ -51,7 +55,7 @@ def _write_json(records, path: str | None) -> None:
 
 
 def _add_commands(p: argparse.ArgumentParser) -> None:
-    """Give the parser of ``bench`` its sub-commands ``table2``, ``rtf``, ``solvers``, ``authors`` and ``versus``."""
+    """Give the parser of ``bench`` its sub-commands (table2, rtf, solvers, dense, authors, versus)."""
     bsub = p.add_subparsers(dest="bench", required=True)
 
     def common(q) -> None:
@@ -102,6 +106,10 @@ def _add_commands(p: argparse.ArgumentParser) -> None:
     q.add_argument("--sets", nargs="+", help=f"problem sets (default: {default_sets})")
     q.add_argument("--repeats", type=int, default=3)
     common(q)
+    q = bsub.add_parser("dense", help="the default backend's dense QPs of whole runs: DAQP beside quadprog")
+    q.add_argument("--cases", nargs="+", help="case labels (default all: V-A1, V-B1, V-B2, 'swap mixed 20', ...)")
+    q.add_argument("--repeats", type=int, default=3, help="timed solves per QP and solver, the best kept")
+    q.add_argument("--json", metavar="OUT", help="write the records to this JSON file")
     q = bsub.add_parser(
         "authors", help="hompc beside the authors' implementation: same starts, one session (needs their checkout)"
     )
@@ -145,6 +153,14 @@ def run_command(args) -> int:
         )
         if npz:
             print(f"wrote {write_trajectories(trajectories, npz)}")
+    elif args.bench == "dense":
+        from hompc.bench.dense import bench_dense, format_dense
+
+        try:
+            records = bench_dense(args.cases, repeats=args.repeats)
+        except ValueError as err:
+            raise SystemExit(f"bench dense: {err}") from None
+        text = format_dense(records)
     elif args.bench == "versus":
         from hompc.bench.versus import bench_versus, format_versus
         from hompc.errors import HompcError
