@@ -57,7 +57,7 @@ from hompc.qp import LevelProblem, WeightedProblem, level_qp_matrices, weighted_
 __all__ = ["ANSWER_TOL", "DAQP_OPTIONS", "QuadprogBackend", "dense_qp", "quadprog_seconds", "solve_dense_qp"]
 
 DAQP_OPTIONS = dict(primal_tol=1e-10, dual_tol=1e-12, eps_prox=0.0)
-"""DAQP's settings: tight primal and dual tolerances (its default primal one, 1e-6, let an answer
+"""The settings of DAQP. Tight primal and dual tolerances (its default primal one, 1e-6, let an answer
 violate rows by 5e-9, which ``sigma = 1e-6`` turned into a 2 % move of the optimum), and no proximal
 regularisation: by default DAQP regularises a Hessian it finds near singular and then answers the
 regularised QP. On the weighted QPs of V-A2 with ``sigma = 1e-12`` (eigenvalues of ``Q`` from 1e-12

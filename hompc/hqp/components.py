@@ -55,7 +55,7 @@ def solve_sparse_level(w) -> LevelAnswer:
     solved again from scratch by PIQP in every round its rows change, so with the violated rows
     the held rows that touch it and lie within ``NEAR_ROWS`` of their bounds join too: they are
     the likely violations of the next round. Measured side by side on the omni swaps (``bench
-    versus`` against 7926190, with the whole-QP fallback of :func:`_piqp_polished`): p95 step 0.83
+    versus`` against 7926190, with the whole-QP fallback of ``_piqp_polished``): p95 step 0.83
     (40 robots), 0.90 (100) and 0.82 (200); the 50-robot mixed swap, whose components are small,
     1.04 (noise). Joining every near row, not only those of PIQP's components, doubled its p95.
 
