@@ -52,6 +52,7 @@ import numpy as np
 import quadprog
 
 from hompc.backends import QPFailure, QPInfeasible
+from hompc.backends.daqp_backend import DAQP_INF, EQUALITY, EXIT_FLAGS
 from hompc.qp import LevelProblem, WeightedProblem, level_qp_matrices, weighted_qp_matrices
 
 __all__ = ["ANSWER_TOL", "DAQP_OPTIONS", "QuadprogBackend", "dense_qp", "quadprog_seconds", "solve_dense_qp"]
@@ -70,16 +71,6 @@ distance beyond a row's bound (relative to ``max(1, |x|)``); else quadprog decid
 matters for short rows: on a QP of the 20-robot mixed swap DAQP left three rows of norm 4e-9 (held
 rows that barely touch the free directions) out of account, violating them by only 4e-10 but lying
 0.1 beyond their bounds, an answer 13 % from quadprog's."""
-
-_DAQP_INF = 1e30
-_DAQP_FLAGS = {
-    -1: "infeasible",
-    -2: "cycling",
-    -3: "unbounded",
-    -4: "iteration limit",
-    -5: "non-convex",
-    -6: "overdetermined initial active set",
-}
 
 
 def quadprog_seconds(n: int, m: int) -> float:
@@ -145,16 +136,16 @@ def solve_dense_qp(Q, p, G, h, E=None, f=None) -> np.ndarray:
 def _daqp(Q, p, A, upper, meq: int) -> tuple[np.ndarray | None, str]:
     """DAQP on ``A[:meq] xi = upper[:meq]``, ``A[meq:] xi <= upper[meq:]``: ``(xi, "")`` or ``(None, why not)``."""
     m = A.shape[0]
-    lower = np.full(m, -_DAQP_INF)
+    lower = np.full(m, -DAQP_INF)
     sense = np.zeros(m, dtype=np.int32)
     if meq:
         lower[:meq] = upper[:meq]
-        sense[:meq] = 5  # DAQP's flag for an equality row
+        sense[:meq] = EQUALITY
     x, _fval, flag, info = daqp.solve(Q, p, A, upper, lower, sense, **DAQP_OPTIONS)
     if flag < 1:
         return (
             None,
-            f"daqp: exit flag {flag} ({_DAQP_FLAGS.get(flag, 'unknown')}) after {info['iterations']} iterations",
+            f"daqp: exit flag {flag} ({EXIT_FLAGS.get(flag, 'unknown')}) after {info['iterations']} iterations",
         )
     x = np.asarray(x, dtype=float)
     if not np.isfinite(x).all():
