@@ -77,7 +77,8 @@ def quadprog_seconds(n: int, m: int) -> float:
     """How long quadprog may take on ``n`` variables and ``m`` rows before its call counts as cycling.
 
     Its dual active set costs about 1.7 ns per unit of ``n^2 m`` here (measured on the circle
-    swaps' component QPs); the limit allows ten times that, plus two seconds for the fork.
+    swaps' component QPs); the limit allows ten times that, plus two seconds (a new worker's fork,
+    the round trip through its pipes).
     """
     return 2.0 + 1.7e-8 * n * n * (m + 1)
 
