@@ -5,6 +5,7 @@ swap (72 variables, 63 rows of lengths 0.05 to 1.4; ``tests/data/quadprog_cyclin
 active set cycles without end. DAQP solves it; quadprog alone on it is cut off and reported.
 """
 
+import os
 import time
 from pathlib import Path
 
@@ -86,6 +87,24 @@ def test_after_a_cut_off_the_next_quadprog_call_gets_a_new_worker():
     kind, message = qb._quadprog_limited((np.eye(1), np.zeros(1), np.array([[1.0, -1.0]]), np.ones(2), 0), 5.0)
     assert kind == "error" and "inconsistent" in message  # x >= 1 and x <= -1 (quadprog's own message)
     assert qb._WORKER.pid == first  # a refusal leaves the worker in place
+
+
+def _quadprog_in_a_child() -> tuple[str, list, bool]:
+    kind, x = qb._quadprog_limited((np.eye(2), np.array([3.0, -1.0])), 5.0)
+    return kind, list(x), qb._WORKER.owner == os.getpid()
+
+
+def test_a_forked_process_gets_its_own_worker():
+    """A process forked after the worker started (e.g. a benchmark's pool) does not share it: its
+    first call forks a worker of its own, and the parent's worker still answers."""
+    import multiprocessing
+
+    assert qb._quadprog_limited((np.eye(1), np.ones(1)), 5.0)[0] == "x"  # the parent's worker runs
+    parent_worker = qb._WORKER.pid
+    with multiprocessing.get_context("fork").Pool(1) as pool:
+        kind, x, own = pool.apply(_quadprog_in_a_child)
+    assert kind == "x" and x == [3.0, -1.0] and own
+    assert qb._quadprog_limited((np.eye(1), np.ones(1)), 5.0)[0] == "x" and qb._WORKER.pid == parent_worker
 
 
 def test_when_daqp_declines_quadprog_answers(monkeypatch):
