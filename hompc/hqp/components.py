@@ -472,16 +472,18 @@ def _factor_blocks(Ms, rs, cols, sigma: float, tau: float, z: np.ndarray, width:
     coef = (s / (s * s + sigma)) * np.einsum("bmq,bm->bq", U[:, :, :q], rs)
     z[cols] = -np.einsum("bqz,bq->bz", Vt[:, :q, :], coef)
     ranks = np.count_nonzero(s > tau, axis=1)
-    for j in range(Ms.shape[0]):
-        basis = Vt[j, ranks[j] :, :].T  # (n_b, n_b - r_j)
-        f = basis.shape[1]
-        if f == 0:
-            continue
-        rows_V.append(np.repeat(cols[j], f))
-        cols_V.append(width + np.tile(np.arange(f), n_b))
-        vals_V.append(basis.ravel())
-        width += f
-    return int(ranks.sum()), width
+    # block j's basis is Vt[j, r_j:, :].T; its entries in the order (block, coordinate i, basis
+    # vector t), basis vector t of block j in column width + (free columns of the blocks before) + t
+    k = np.arange(n_b)
+    keep = np.broadcast_to((k[None, :] >= ranks[:, None])[:, None, :], (Ms.shape[0], n_b, n_b))  # (j, i, k)
+    free = n_b - ranks
+    if not free.any():
+        return int(ranks.sum()), width
+    first = width + np.cumsum(free) - free  # the first column of each block
+    rows_V.append(np.broadcast_to(cols[:, :, None], keep.shape)[keep])
+    cols_V.append(np.broadcast_to((first - ranks)[:, None, None] + k[None, None, :], keep.shape)[keep])
+    vals_V.append(np.swapaxes(Vt, 1, 2)[keep])
+    return int(ranks.sum()), width + int(free.sum())
 
 
 SPARSE_QP_MIN_WORK = 1e7
