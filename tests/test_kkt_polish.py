@@ -12,7 +12,7 @@ import pytest
 import quadprog
 import scipy.sparse as sp
 
-from hompc.hqp.components import KKT_TIGHT, _kkt_face, _kkt_polish, _piqp_polished
+from hompc.hqp.components import KKT_DELTA, KKT_TIGHT, _kkt_face, _kkt_matrices, _kkt_polish, _piqp_polished
 
 
 def _quadprog(Q, p, G, rhs):
@@ -134,3 +134,16 @@ def test_where_every_face_fails_the_dense_solvers_decide(duplicates, monkeypatch
     assert solver == "piqp (sparse) + daqp"
     assert len(calls) == int(heavy)
     np.testing.assert_allclose(xi, exact, rtol=0, atol=1e-8 * max(1.0, np.abs(exact).max()))
+
+
+def test_the_kkt_matrices_are_those_of_bmat():
+    """``_kkt_matrices`` assembles the entries directly: the very arrays scipy's bmat and a subtraction give."""
+    Q, _, G, _, _ = _captured_jam_qp()
+    rows = np.flatnonzero(np.random.default_rng(0).random(G.shape[0]) < 0.3)
+    GW = G[rows]
+    n, m = Q.shape[0], rows.size
+    K0_ref = sp.bmat([[sp.csc_array(Q), GW.T], [GW, None]], format="csc")
+    K_ref = (K0_ref - sp.block_diag([sp.csc_array((n, n)), KKT_DELTA * sp.identity(m)])).tocsc()
+    for got, ref in zip(_kkt_matrices(Q, GW), (K0_ref, K_ref)):
+        for field in ("indptr", "indices", "data"):
+            np.testing.assert_array_equal(getattr(got, field), getattr(ref, field))

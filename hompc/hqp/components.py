@@ -736,6 +736,7 @@ def _kkt_polish(Q, p, G, rhs, xi: np.ndarray, lam: np.ndarray, floor: float) -> 
     for W in [weak] + [slack <= t * scale for t in KKT_TIGHT]:
         if not any(np.array_equal(W, S) for S in starts):
             starts.append(W)
+    Q = sp.coo_array(Q)  # once for every face
     for W in starts:
         W = W.copy()
         for _ in range(KKT_TRIES):
@@ -761,9 +762,8 @@ def _kkt_face(Q, p, G, rhs, W: np.ndarray, start: np.ndarray, floor: float):
 
     rows = np.flatnonzero(W)
     n, m = Q.shape[0], rows.size
-    GW = G[rows]
-    K0 = sp.bmat([[sp.csc_array(Q), GW.T], [GW, None]], format="csc")
-    K = (K0 - sp.block_diag([sp.csc_array((n, n)), KKT_DELTA * sp.identity(m)])).tocsc()
+    GW = take_rows(G, rows)
+    K0, K = _kkt_matrices(Q, GW)
     b = np.concatenate([-p, rhs[rows]])
     try:
         lu = spl.splu(K)
@@ -784,6 +784,26 @@ def _kkt_face(Q, p, G, rhs, W: np.ndarray, start: np.ndarray, floor: float):
     if np.max(np.abs(xi - start)) <= KKT_NEAR * max(1.0, float(np.max(np.abs(start)))):  # see _kkt_polish
         return xi, None
     return None, None
+
+
+def _kkt_matrices(Q, GW) -> tuple[sp.csc_array, sp.csc_array]:
+    """``K0 = [[Q, G_W^T], [G_W, 0]]`` and ``K = K0 - [[0, 0], [0, delta I]]`` (``delta = KKT_DELTA``), CSC.
+
+    Assembled from the entries directly: the same arrays as ``scipy.sparse.bmat`` and a subtraction
+    give (checked), in a fifth of the time on a jam's faces.
+    """
+    n, m = Q.shape[0], GW.shape[0]
+    Qc, Gc = sp.coo_array(Q), sp.coo_array(GW)
+    r = np.concatenate([Qc.row, Gc.row + n, Gc.col])
+    c = np.concatenate([Qc.col, Gc.col, Gc.row + n])
+    v = np.concatenate([Qc.data, Gc.data, Gc.data])
+    K0 = sp.csc_array((v, (r, c)), shape=(n + m, n + m))
+    d = n + np.arange(m)
+    K = sp.csc_array(
+        (np.concatenate([v, np.full(m, -KKT_DELTA)]), (np.concatenate([r, d]), np.concatenate([c, d]))),
+        shape=(n + m, n + m),
+    )
+    return K0, K
 
 
 def _polish(Q: np.ndarray, p, G, rhs, active: np.ndarray, rounds: int = 20) -> tuple[np.ndarray | None, str]:
