@@ -3,6 +3,7 @@
 import json
 import os
 
+import numpy as np
 import pytest
 
 from hompc.__main__ import main
@@ -107,3 +108,14 @@ def test_bench_dense_times_both_solvers_on_the_same_qps():
     assert "V-A1" in format_dense([record])
     with pytest.raises(ValueError, match="unknown bench dense case"):
         bench_dense(["V-Z9"])
+
+
+def test_the_committed_dense_record_reads_as_a_table():
+    """Chapter 7 reads bench/dense.json: every case measured, DAQP's time over quadprog's, the same optima."""
+    from hompc.bench.dense import DENSE_CASES
+    from hompc.figures.computation_time import dense_frame, load_bench
+
+    frame = dense_frame(load_bench("dense"))
+    assert list(frame.index) == [label for label, _, _ in DENSE_CASES]
+    np.testing.assert_allclose(frame["DAQP / quadprog"], frame["DAQP [ms]"] / frame["quadprog [ms]"])
+    assert (frame["gap max"] < 1e-6).all()

@@ -19,9 +19,9 @@ round-off (see below for how closely they agree):
 
 Measured by ``python -m hompc bench dense`` (``bench/dense.json``: every dense QP of one run each,
 best of 3 solves, ``OPENBLAS_NUM_THREADS=1``, this 2-core AMD EPYC with AVX-512): on the small QPs of
-the paper's scenarios DAQP with its check of the answer takes longer than quadprog, 1.64 (V-A1)
-and 1.56 (V-B1) times, about 5 us more per QP, the Python calls of the check; 1.02 on V-B2 and 1.03
-on the 20-robot mixed swap; 0.62 on the 40-robot omni swap, whose QPs are larger. That is the price
+the paper's scenarios DAQP with its check of the answer takes longer than quadprog, 1.66 (V-A1)
+and 1.57 (V-B1) times, 5-7 us more per QP, the Python calls of the check; 1.11 on V-B2 and 1.03
+on the 20-robot mixed swap; 0.64 on the 40-robot omni swap, whose QPs are larger. That is the price
 of an iteration limit, under 2 % of a V-A1 run. Over whole circle swaps quadprog answered 3 of 5,613
 dense QPs (20 mixed robots), 78 of 33,323 (50 mixed: 71 DAQP answers refused by the check, 7
 "infeasible"), 2 of 3,660 (40 omni) and 41 of 37,300 (100 omni: 32 DAQP cycling, 9 refused). (At DAQP's default

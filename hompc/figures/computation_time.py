@@ -32,6 +32,7 @@ __all__ = [
     "TABLE2_AUTHORS_CASES",
     "rtf_frame",
     "solvers_frame",
+    "dense_frame",
     "profile_frame",
     "plot_table2",
     "plot_rtf",
@@ -43,7 +44,7 @@ _METHOD_COLORS = {"hierarchical": "tab:blue", "weighted": "tab:orange"}
 
 
 def load_bench(name: str, folder: str | Path | None = None) -> list[dict]:
-    """The records of ``bench/<name>.json`` (``name`` in ``table2``, ``rtf``, ``solvers``)."""
+    """The records of ``bench/<name>.json`` (``name`` in ``table2``, ``rtf``, ``solvers``, ``dense``, ``authors``)."""
     path = Path(folder or BENCH_DIR) / f"{name}.json"
     return json.loads(path.read_text())
 
@@ -173,6 +174,29 @@ def solvers_frame(records: Sequence[dict]) -> pd.DataFrame:
             }
         )
     return pd.DataFrame(rows).set_index(["problems", "backend"])
+
+
+def dense_frame(records: Sequence[dict]) -> pd.DataFrame:
+    """``bench dense``: DAQP (with its check of the answer) against quadprog on the same dense QPs, one row per case."""
+    rows = []
+    for r in records:
+        if "qps" not in r:
+            continue
+        rows.append(
+            {
+                "case": r["case"],
+                "QPs": r["qps"],
+                "n (median)": r["n_median"],
+                "n (max)": r["n_max"],
+                "DAQP declined": r["daqp_declined"],
+                "DAQP [ms]": r["daqp_ms"],
+                "quadprog [ms]": r["quadprog_ms"],
+                "DAQP / quadprog": r["ratio"],
+                "gap p99": r["gap_p99"],
+                "gap max": r["gap_max"],
+            }
+        )
+    return pd.DataFrame(rows).set_index("case")
 
 
 def _profile_phases(profile: dict, step_s: float | None) -> dict[str, float]:

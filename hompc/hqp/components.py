@@ -500,7 +500,7 @@ and 1,070 (PIQP 8 ms). Those are the omni jams: many rows per variable, and the 
 succeeds. The mixed fleet's goal levels have 100-175 variables and 40-250 rows, a quarter to a
 third of them active, many with tiny multipliers (degenerate). The KKT polish fails there, and PIQP and its
 fallback take 2-45 ms where quadprog takes 0.5-6 ms. quadprog is exact where it runs. (These limits were
-measured with quadprog alone; DAQP, which now comes first, is exact too and takes 1.03 and 0.62 of its
+measured with quadprog alone; DAQP, which now comes first, is exact too and takes 1.03 and 0.64 of its
 time on the dense QPs of the 20-robot mixed and 40-robot omni swaps: ``bench/dense.json``.)
 """
 
