@@ -55,7 +55,15 @@ from hompc.backends import QPFailure, QPInfeasible
 from hompc.backends.daqp_backend import DAQP_INF, EQUALITY, EXIT_FLAGS
 from hompc.qp import LevelProblem, WeightedProblem, level_qp_matrices, weighted_qp_matrices
 
-__all__ = ["ANSWER_TOL", "DAQP_OPTIONS", "QuadprogBackend", "dense_qp", "quadprog_seconds", "solve_dense_qp"]
+__all__ = [
+    "ANSWER_TOL",
+    "DAQP_OPTIONS",
+    "QuadprogBackend",
+    "dense_qp",
+    "quadprog_arguments",
+    "quadprog_seconds",
+    "solve_dense_qp",
+]
 
 DAQP_OPTIONS = dict(primal_tol=1e-10, dual_tol=1e-12, eps_prox=0.0)
 """The settings of DAQP. Tight primal and dual tolerances (its default primal one, 1e-6, let an answer
@@ -111,22 +119,28 @@ def dense_qp(Q, p, G, h, E=None, f=None) -> tuple[np.ndarray, str]:
     if xi is not None:
         return xi, "daqp"
     sizes = f"n={n}, {meq} equalities, {G.shape[0]} inequalities"
-    if m == 0:
-        args = (Q, -p)
-    else:
-        Cq = -A.T
-        bq = -upper
-        if meq:
-            Cq[:, :meq] *= -1.0
-            bq[:meq] *= -1.0
-        args = (Q, -p, np.ascontiguousarray(Cq), bq, meq)
-    kind, value = _quadprog_limited(args, quadprog_seconds(n, m))
+    kind, value = _quadprog_limited(quadprog_arguments(Q, p, A, upper, meq), quadprog_seconds(n, m))
     if kind == "x":
         return value, "quadprog"
     msg = f"{note}; quadprog: {value} ({sizes})"
     if "inconsistent" in value:
         raise QPInfeasible(msg)
     raise QPFailure(msg)
+
+
+def quadprog_arguments(Q, p, A, upper, meq: int) -> tuple:
+    """``quadprog.solve_qp``'s arguments for ``A[:meq] xi = upper[:meq]``, ``A[meq:] xi <= upper[meq:]``.
+
+    quadprog minimises ``1/2 x^T Q x - a^T x`` s.t. ``C^T x >= b``, its first ``meq`` rows equalities.
+    """
+    if A.shape[0] == 0:
+        return (Q, -p)
+    Cq = -A.T
+    bq = -upper
+    if meq:
+        Cq[:, :meq] *= -1.0
+        bq[:meq] *= -1.0
+    return (Q, -p, np.ascontiguousarray(Cq), bq, meq)
 
 
 def solve_dense_qp(Q, p, G, h, E=None, f=None) -> np.ndarray:

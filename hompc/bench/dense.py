@@ -52,18 +52,6 @@ def _capture(scenario: str, options: dict) -> list[tuple]:
     return seen
 
 
-def _quadprog_args(Q, p, A, upper, meq: int) -> tuple:
-    """The arguments ``dense_qp`` gives quadprog for the same QP (see ``dense_qp``)."""
-    if A.shape[0] == 0:
-        return (Q, -p)
-    Cq = -A.T
-    bq = -upper
-    if meq:
-        Cq[:, :meq] *= -1.0
-        bq[:meq] *= -1.0
-    return (Q, -p, np.ascontiguousarray(Cq), bq, meq)
-
-
 def _best(repeats: int, f, *args) -> tuple[float, object]:
     """The shortest time of ``repeats`` calls ``f(*args)``, and the last answer."""
     best, out = np.inf, None
@@ -93,7 +81,7 @@ def _dense_child(case: dict) -> dict:
     refused = 0
     for Q, p, A, upper, meq in qps:
         td, (x, _note) = _best(repeats, qb._daqp, Q, p, A, upper, meq)
-        tq, xq = _best(repeats, _by_quadprog, *_quadprog_args(Q, p, A, upper, meq))
+        tq, xq = _best(repeats, _by_quadprog, *qb.quadprog_arguments(Q, p, A, upper, meq))
         t_daqp.append(td)
         t_quadprog.append(tq)
         answered.append(x is not None)

@@ -197,8 +197,7 @@ def _dense_stack(s, todo, z, solvers) -> np.ndarray:
         np.matmul(held_C, Ns),
         bound + opts.hold_tolerance * hold_scale(bound) - mv(held_C, xs),
         opts.sigma,
-    )
-    Q = 0.5 * (Q + np.swapaxes(Q, 1, 2))
+    )  # dense_qp makes each block's Q symmetric
     rows = np.ones(G.shape[:2], dtype=bool)
     rows[:, 2 * k :] = s.keep[todo]
     failed = []
