@@ -12,7 +12,7 @@ import pytest
 import quadprog
 import scipy.sparse as sp
 
-from hompc.hqp.components import KKT_DELTA, KKT_TIGHT, _kkt_face, _kkt_matrices, _kkt_polish, _piqp_polished
+from hompc.hqp.components import KKT_DELTA, KKT_TIGHT, _kkt_face, _kkt_polish, _kkt_upper, _piqp_polished
 
 
 def _quadprog(Q, p, G, rhs):
@@ -136,14 +136,22 @@ def test_where_every_face_fails_the_dense_solvers_decide(duplicates, monkeypatch
     np.testing.assert_allclose(xi, exact, rtol=0, atol=1e-8 * max(1.0, np.abs(exact).max()))
 
 
-def test_the_kkt_matrices_are_those_of_bmat():
-    """``_kkt_matrices`` assembles the entries directly: the very arrays scipy's bmat and a subtraction give."""
+def test_the_kkt_upper_triangle_is_that_of_bmat():
+    """``_kkt_upper`` assembles the entries directly: the very arrays of scipy's triu of the whole
+    matrix that bmat builds, and QDLDL's solve with it solves the whole matrix (backward stable)."""
     Q, _, G, _, _ = _captured_jam_qp()
+    Q = sp.csr_array((Q + Q.T) / 2)  # QDLDL reads the upper triangle: the reference is symmetric
     rows = np.flatnonzero(np.random.default_rng(0).random(G.shape[0]) < 0.3)
     GW = G[rows]
     n, m = Q.shape[0], rows.size
-    K0_ref = sp.bmat([[sp.csc_array(Q), GW.T], [GW, None]], format="csc")
-    K_ref = (K0_ref - sp.block_diag([sp.csc_array((n, n)), KKT_DELTA * sp.identity(m)])).tocsc()
-    for got, ref in zip(_kkt_matrices(Q, GW), (K0_ref, K_ref)):
-        for field in ("indptr", "indices", "data"):
-            np.testing.assert_array_equal(getattr(got, field), getattr(ref, field))
+    K_ref = sp.bmat([[sp.csc_array(Q), GW.T], [GW, -KKT_DELTA * sp.identity(m)]], format="csc")
+    got = _kkt_upper(Q, GW)
+    ref = sp.triu(K_ref, format="csc")
+    for field in ("indptr", "indices", "data"):
+        np.testing.assert_array_equal(getattr(got, field), getattr(ref, field))
+    import qdldl
+
+    b = np.random.default_rng(1).normal(size=n + m)
+    x = qdldl.Solver(got, upper=True).solve(b)
+    K = K_ref.toarray()  # a random subset of rows can be nearly dependent: the backward error is what counts
+    assert np.linalg.norm(K @ x - b) <= 1e-9 * (np.linalg.norm(K, 2) * np.linalg.norm(x) + np.linalg.norm(b))
