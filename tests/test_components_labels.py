@@ -106,8 +106,9 @@ def test_joining_a_partition_by_more_rows_equals_labelling_all_rows(seed):
 def _closed_form_by_every_component(M, res, sigma, tau):
     """The closed form walking every component, the free columns one at a time (the layout
     ``components_closed_form`` keeps while it handles the free columns all at once). Each group of
-    equal blocks is factored by the same ``_factor_blocks``: what is compared is the grouping and layout."""
-    from hompc.hqp.components import _factor_blocks, _Parts
+    equal blocks is factored by the same SVD, ``block_minimisers`` and ``_null_entries``: what is
+    compared is the grouping and layout."""
+    from hompc.hqp.components import _null_entries, _Parts, block_minimisers
 
     nz = M.shape[1]
     z = np.zeros(nz)
@@ -128,7 +129,9 @@ def _closed_form_by_every_component(M, res, sigma, tau):
             continue
         Ms = np.stack([blocks[c] for c in members])
         rs = np.stack([res[rows[c]] for c in members])
-        r, width = _factor_blocks(Ms, rs, cols, sigma, tau, z, width, (rows_V, cols_V, vals_V))
+        U, s, Vt = np.linalg.svd(Ms, full_matrices=True)
+        z[cols] = block_minimisers(U, s, Vt, rs, sigma)
+        r, width = _null_entries(U, s, Vt, cols, tau, width, (rows_V, cols_V, vals_V))
         rank += r
     V = sp.csr_array((np.concatenate(vals_V), (np.concatenate(rows_V), np.concatenate(cols_V))), shape=(nz, width))
     return z, V, rank
@@ -169,3 +172,54 @@ def test_closed_form_by_components_handles_free_columns_at_once(seed):
     np.testing.assert_allclose(z, -np.linalg.solve(D.T @ D + 1e-6 * np.eye(nz), D.T @ res), atol=1e-9)
     np.testing.assert_allclose(D @ V.toarray(), 0.0, atol=1e-9)
     np.testing.assert_allclose((V.T @ V).toarray(), np.eye(V.shape[1]), atol=1e-12)
+
+
+def _goal_like_level(rng, nz: int = 60):
+    """A sparse equality level of a few random blocks in ``nz`` columns (its rows touch some of them)."""
+    M = sp.random(9, nz, density=0.08, format="csr", random_state=rng)
+    M.data[:] = rng.standard_normal(M.nnz)
+    return sp.csr_array(M)
+
+
+def test_level_factors_are_kept_for_an_equal_level_and_computed_for_another():
+    """An equal ``M`` (new arrays, the same entries) gets the kept factors: the same ``V`` object and
+    a ``z`` equal to a fresh computation's; a changed entry or another ``tau`` computes them again."""
+    import hompc.hqp.components as components
+
+    rng = np.random.default_rng(7)
+    M = _goal_like_level(rng)
+    res = rng.standard_normal(M.shape[0])
+    components._KEPT_FACTORS.clear()
+    z1, (V1, rank1) = components.components_closed_form(M, res, 1e-6, 1e-6)
+    same = sp.csr_array((M.data.copy(), M.indices.copy(), M.indptr.copy()), shape=M.shape)
+    res2 = rng.standard_normal(M.shape[0])
+    z2, (V2, rank2) = components.components_closed_form(same, res2, 1e-6, 1e-6)
+    assert V2 is V1 and rank2 == rank1
+    components._KEPT_FACTORS.clear()
+    z_fresh, (V_fresh, _) = components.components_closed_form(same, res2, 1e-6, 1e-6)
+    np.testing.assert_array_equal(z2, z_fresh)
+    np.testing.assert_array_equal(V2.toarray(), V_fresh.toarray())
+    with pytest.raises(ValueError):  # shared between calls: read-only
+        V1.data[0] = 1.0
+    changed = same.copy()
+    changed.data[0] += 1.0
+    _, (V3, _) = components.components_closed_form(changed, res, 1e-6, 1e-6)
+    assert V3 is not V_fresh
+    np.testing.assert_allclose(changed.toarray() @ V3.toarray(), 0.0, atol=1e-12)
+    _, (V4, _) = components.components_closed_form(changed, res, 1e-6, 1e-3)
+    assert V4 is not V3
+
+
+def test_level_factors_keep_only_the_most_recent():
+    import hompc.hqp.components as components
+
+    rng = np.random.default_rng(8)
+    components._KEPT_FACTORS.clear()
+    first = _goal_like_level(rng, nz=40)
+    _, (V_first, _) = components.components_closed_form(first, np.ones(9), 1e-6, 1e-6)
+    for nz in range(41, 41 + components.LEVEL_FACTORS_KEPT):  # other shapes push it out
+        components.components_closed_form(_goal_like_level(rng, nz=nz), np.ones(9), 1e-6, 1e-6)
+    assert len(components._KEPT_FACTORS) == components.LEVEL_FACTORS_KEPT
+    _, (V_again, _) = components.components_closed_form(first, np.ones(9), 1e-6, 1e-6)
+    assert V_again is not V_first
+    np.testing.assert_array_equal(V_again.toarray(), V_first.toarray())

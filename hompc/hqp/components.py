@@ -78,14 +78,14 @@ def solve_sparse_level(w) -> LevelAnswer:
             return LevelAnswer(z, tol, "closed form", dx=dx)
         Cx_new = w.held(h) @ (x + dx)
         over = Cx_new > bound + tol * scale
-        if over.any():
-            rows = np.flatnonzero(over)
-            over[rows[~w.touching(rows)]] = False
+        if over.any():  # the level's products with N give the drop test of every held row at once
+            lv = _SparseLevel(w, M, res, tol, scale)
+            over &= lv.movable
         if not over.any():
             return LevelAnswer(z, tol, "closed form", None, dx, Cx_new, True, scale)
-    lv = _SparseLevel(w, M, res, tol, scale)
-    if k == 0:
         lv.add(over, np.zeros(k, dtype=bool), lv.joined())
+    else:
+        lv = _SparseLevel(w, M, res, tol, scale)
     lv.work_c |= own_x > d
     keys = lv.warm_start()
     for _ in range(SPARSE_ROUNDS):
@@ -171,7 +171,7 @@ class _SparseLevel:
         keys = w.row_keys()[: w.h + w.k]
         last = warm.get(w.i)
         if last is not None and last.size:
-            seen = np.isin(keys, last)
+            seen = _in_sorted(keys, np.sort(last))
             self.work_h |= seen[: w.h] & self.movable
             self.work_c |= seen[w.h :]
         return keys
@@ -207,6 +207,14 @@ class _SparseLevel:
                 np.repeat(np.arange(rows.size), np.diff(sub.indptr)), weights=self.big[sub.indices], minlength=rows.size
             )
             self.work_h[rows[touches > 0]] = True
+
+
+def _in_sorted(keys: np.ndarray, table: np.ndarray) -> np.ndarray:
+    """``np.isin(keys, table)`` for a sorted, non-empty ``table``, by binary search (a fifth of
+    ``np.isin``'s time for the 1,000-2,000 keys of a level and its few hundred remembered ones)."""
+    at = np.searchsorted(table, keys)
+    at[at == table.size] = 0
+    return table[at] == keys
 
 
 _KEY_WEIGHTS = np.random.default_rng(20250101).integers(1, 2**62, size=4096, dtype=np.int64)
@@ -402,7 +410,9 @@ def components_closed_form(M, res: np.ndarray, sigma: float, tau: float):
 
     ``M`` (m, nz) is sparse; the connected components of its row-column graph are independent
     blocks, each factored by a dense SVD (blocks of equal shape batched). Columns no row touches
-    get ``z = 0`` and stay free.
+    get ``z = 0`` and stay free. The factors depend on ``M`` and ``tau`` only, and are kept
+    for the next call with an equal ``M`` (:func:`level_factors`); ``res`` and ``sigma`` enter
+    the minimiser only.
 
     Returns:
         ``(z, (V, rank))``: the minimiser (nz,), the sparse orthonormal basis ``V`` (nz, nz - rank) of
@@ -412,6 +422,69 @@ def components_closed_form(M, res: np.ndarray, sigma: float, tau: float):
     z = np.zeros(nz)
     if M.shape[0] == 0 or M.nnz == 0:
         return z, (sp.identity(nz, format="csr"), 0)
+    f = level_factors(M, tau)
+    for cols, rows, U, s, Vt in f.blocks:
+        z[cols] = block_minimisers(U, s, Vt, res[rows], sigma)
+    return z, (f.V, f.rank)
+
+
+def block_minimisers(U, s, Vt, rs, sigma: float) -> np.ndarray:
+    """(B, n_b) ``argmin ||M_j z + r_j||^2 + sigma ||z||^2`` of each block ``M_j = U_j S_j Vt_j`` of a stack
+    (``rs``: (B, m_b), each block's residual): ``z_j = -V_j S_j (S_j^2 + sigma)^-1 U_j^T r_j``."""
+    q = s.shape[1]
+    coef = (s / (s * s + sigma)) * np.einsum("bmq,bm->bq", U[:, :, :q], rs)
+    return -np.einsum("bqz,bq->bz", Vt[:, :q, :], coef)
+
+
+class LevelFactors:
+    """The factors of a sparse equality level ``M`` (see :func:`level_factors`).
+
+    ``blocks`` holds, per group of equal-shape blocks, ``(cols, rows, U, s, Vt)``: the columns
+    (B, n_b) and rows (B, m_b) of each block in ``M`` and the SVD of the stack of blocks;
+    ``V`` is the sparse null-space basis (read-only: it is shared between calls) and ``rank``
+    the level's rank (eq. 7).
+    """
+
+    __slots__ = ("blocks", "V", "rank")
+
+    def __init__(self, blocks: list, V: sp.csr_array, rank: int) -> None:
+        self.blocks, self.V, self.rank = blocks, V, rank
+
+
+LEVEL_FACTORS_KEPT = 64
+"""How many sparse equality levels' factors :func:`level_factors` keeps (the most recently used)."""
+
+_KEPT_FACTORS: dict = {}  # (shape, tau) -> (M's indptr, indices, data), LevelFactors; oldest first
+
+
+def level_factors(M: sp.csr_array, tau: float) -> LevelFactors:
+    """The factors of the equality level ``M`` (nonzero) by its independent blocks, kept for an equal ``M``.
+
+    An MPC step solves the same equality levels again and again: the dynamics of a linear model,
+    terminal rest and the goals of omnidirectional robots give the same ``M = A_p N_{p-1}`` at
+    every step while the block's robots stay the same (measured over whole omni swaps: 279 of
+    288 calls with 40 robots, 912 of 978 with 100; 2,153 of 7,085 in the 20-robot mixed swap,
+    whose unicycles' linearisation changes). So the factors are kept under ``M``'s shape and
+    ``tau`` for the ``LEVEL_FACTORS_KEPT`` most recent ones, and handed out again when ``M``'s
+    arrays are equal entry by entry: the same numbers as computing them again.
+    """
+    key = (M.shape, tau)
+    kept = _KEPT_FACTORS.pop(key, None)
+    if kept is not None and all(np.array_equal(a, b) for a, b in zip(kept[0], (M.indptr, M.indices, M.data))):
+        _KEPT_FACTORS[key] = kept  # the most recently used last
+        return kept[1]
+    f = _level_factors(M, tau)
+    for a in (f.V.data, f.V.indices, f.V.indptr):
+        a.flags.writeable = False
+    if len(_KEPT_FACTORS) >= LEVEL_FACTORS_KEPT:
+        _KEPT_FACTORS.pop(next(iter(_KEPT_FACTORS)))
+    _KEPT_FACTORS[key] = ((M.indptr.copy(), M.indices.copy(), M.data.copy()), f)
+    return f
+
+
+def _level_factors(M: sp.csr_array, tau: float) -> LevelFactors:
+    """:func:`level_factors` computed: the components, cut into dense blocks, factored by shape."""
+    nz = M.shape[1]
     labels = _labels([M], nz)
     K = int(labels.max()) + 1
     touched = np.zeros(K, dtype=bool)
@@ -432,6 +505,7 @@ def components_closed_form(M, res: np.ndarray, sigma: float, tau: float):
     for j, block in enumerate(blocks):
         groups.setdefault(block.shape, (int(wanted[j]), []))[1].append(j)
     rows_V, cols_V, vals_V = [], [], []
+    factored = []
     rank = 0
     width = 0
     for (m_b, _), (_, members) in sorted(groups.items(), key=lambda item: item[1][0]):
@@ -443,11 +517,12 @@ def components_closed_form(M, res: np.ndarray, sigma: float, tau: float):
             continue
         cols = np.stack([parts.cols[c] for c in members])
         Ms = np.stack([blocks[c] for c in members])
-        rs = np.stack([res[rows[c]] for c in members])
-        r, width = _factor_blocks(Ms, rs, cols, sigma, tau, z, width, (rows_V, cols_V, vals_V))
+        U, s, Vt = np.linalg.svd(Ms, full_matrices=True)
+        factored.append((cols, np.stack([rows[c] for c in members]), U, s, Vt))
+        r, width = _null_entries(U, s, Vt, cols, tau, width, (rows_V, cols_V, vals_V))
         rank += r
     if not rows_V:
-        return z, (sp.csr_array((nz, 0)), rank)
+        return LevelFactors(factored, sp.csr_array((nz, 0)), rank)
     # V in CSR directly: the entries by coordinate (a stable sort keeps each coordinate's columns
     # increasing), what the COO constructor would make of them, without its conversions
     r = np.concatenate(rows_V)
@@ -455,27 +530,23 @@ def components_closed_form(M, res: np.ndarray, sigma: float, tau: float):
     indptr = np.zeros(nz + 1, dtype=np.int64)
     np.cumsum(np.bincount(r, minlength=nz), out=indptr[1:])
     V = sp.csr_array((np.concatenate(vals_V)[order], np.concatenate(cols_V)[order], indptr), shape=(nz, width))
-    return z, (V, rank)
+    return LevelFactors(factored, V, rank)
 
 
-def _factor_blocks(Ms, rs, cols, sigma: float, tau: float, z: np.ndarray, width: int, entries) -> tuple[int, int]:
-    """The closed form and null space of a stack of equal-shape blocks ``Ms`` (B, m_b, n_b) of a level.
+def _null_entries(U, s, Vt, cols, tau: float, width: int, entries) -> tuple[int, int]:
+    """The null-space basis of a stack of equal-shape blocks from their SVD ``U, s, Vt`` (B blocks of n_b columns).
 
-    Writes each block's minimiser into ``z`` at its columns ``cols`` (B, n_b) and appends the
-    (row, column, value) entries of its null-space basis, columns from ``width`` on, to the
-    three lists ``entries``. Returns ``(the blocks' total rank, the next free column)``.
+    Appends the (row, column, value) entries of each block's basis, columns from ``width`` on, to
+    the three lists ``entries``; ``cols`` (B, n_b) are the blocks' columns. Returns ``(the blocks'
+    total rank, the next free column)``.
     """
     rows_V, cols_V, vals_V = entries
-    n_b = Ms.shape[2]
-    U, s, Vt = np.linalg.svd(Ms, full_matrices=True)
-    q = s.shape[1]
-    coef = (s / (s * s + sigma)) * np.einsum("bmq,bm->bq", U[:, :, :q], rs)
-    z[cols] = -np.einsum("bqz,bq->bz", Vt[:, :q, :], coef)
+    B, n_b = Vt.shape[0], Vt.shape[2]
     ranks = np.count_nonzero(s > tau, axis=1)
     # block j's basis is Vt[j, r_j:, :].T; its entries in the order (block, coordinate i, basis
     # vector t), basis vector t of block j in column width + (free columns of the blocks before) + t
     k = np.arange(n_b)
-    keep = np.broadcast_to((k[None, :] >= ranks[:, None])[:, None, :], (Ms.shape[0], n_b, n_b))  # (j, i, k)
+    keep = np.broadcast_to((k[None, :] >= ranks[:, None])[:, None, :], (B, n_b, n_b))  # (j, i, k)
     free = n_b - ranks
     if not free.any():
         return int(ranks.sum()), width
