@@ -828,11 +828,12 @@ def _kkt_face(Q, p, G, rhs, W: np.ndarray, start: np.ndarray, floor: float):
     iterative refinement on the exact system, whose matrix ``K0`` has ``0`` for ``-delta I``
     (``delta = KKT_DELTA``: a degenerate vertex has more active rows than free directions).
     Quasi-definite (``Q`` positive definite, ``-delta I`` negative definite) means that an
-    ``LDL^T`` exists for every symmetric ordering, so no pivoting is needed. Measured on the 525
-    faces of whole 40- and 100-robot omni swaps (the first face of each polish): the answers
-    equal those of SciPy's SuperLU with partial pivoting to 1.3e-13 (relative), and the
-    factorisation with the four solves takes 0.88 against 1.89 ms on the 60 costliest faces
-    of the 100-robot swap (0.59 ms from the upper triangle). Returns ``(xi, None)`` if it passes the check of
+    ``LDL^T`` exists for every symmetric ordering, so no pivoting is needed. Measured on the
+    first face of each of the 525 polishes of whole 40- and 100-robot omni swaps: the answers
+    equal those of SciPy's SuperLU with partial pivoting to 1.6e-12 (relative), and the
+    factorisation of the whole matrix with the four solves takes 0.64 against 1.08 ms per face
+    (the 100-robot swap; 0.88 against 1.89 ms on its 60 costliest faces), less from the upper
+    triangle. Returns ``(xi, None)`` if it passes the check of
     :func:`_kkt_polish`, else ``(None, the rows outside W it violates)`` (``None`` if there are
     none: a face whose own rows do not hold, or a failed solve).
     """
