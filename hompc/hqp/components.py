@@ -654,14 +654,18 @@ def _per_component(labels: np.ndarray, K: int, X) -> np.ndarray:
 
 
 def _rows_on(X, cols: np.ndarray):
-    """The rows of ``X`` whose entries all lie in ``cols``, restricted to those columns: ``(X_sub, row ids)``."""
-    X = sp.csr_array(X)
+    """The rows of ``X`` whose entries all lie in ``cols`` (increasing), restricted to those columns:
+    ``(X_sub, row ids)``; rows and columns cut in one pass (:func:`hompc.hqp.held.take_rows`), the
+    arrays of scipy's ``X[rows][:, cols]``."""
+    X = as_csr(X)
     inside = np.zeros(X.shape[1], dtype=bool)
     inside[cols] = True
     counts = np.diff(X.indptr)
     bad = np.bincount(np.repeat(np.arange(X.shape[0]), counts), weights=~inside[X.indices], minlength=X.shape[0])
     rows = np.flatnonzero((bad == 0) & (counts > 0))
-    return X[rows][:, cols], rows
+    position = np.full(X.shape[1], -1, dtype=np.int64)
+    position[cols] = np.arange(cols.size)
+    return take_rows(X, rows, position, cols.size), rows
 
 
 def _solve_big(i, M, res, CN, gap, HN, held_gap, opts, cols, z, used, memo, ids) -> None:
