@@ -83,13 +83,13 @@ def solve_sparse_level(w) -> LevelAnswer:
             over &= lv.movable
         if not over.any():
             return LevelAnswer(z, tol, "closed form", None, dx, Cx_new, True, scale)
-        lv.add(over, np.zeros(k, dtype=bool), lv.joined())
+        lv.add(over, np.zeros(k, dtype=bool), ())
     else:
         lv = _SparseLevel(w, M, res, tol, scale)
     lv.work_c |= own_x > d
     keys = lv.warm_start()
     for _ in range(SPARSE_ROUNDS):
-        z, labels = lv.round()
+        z, rows = lv.round()
         dx = z if N is None else N @ z
         Hx = held_x + w.held(h) @ dx
         add_h = ~lv.work_h & lv.movable & (Hx > bound + tol * scale)
@@ -97,7 +97,7 @@ def solve_sparse_level(w) -> LevelAnswer:
         if not (add_h.any() or add_c.any()):
             lv.remember(keys)
             return LevelAnswer(z, tol, ", ".join(sorted(lv.solvers)), None, dx)
-        lv.add(add_h, add_c, labels)
+        lv.add(add_h, add_c, rows)
         lv.add_near(Hx > bound - NEAR_ROWS * scale)
     lv.work_h = lv.movable.copy()
     lv.work_c[:] = True
@@ -129,7 +129,7 @@ class _SparseLevel:
         self.big = np.zeros(w.nz, dtype=bool)  # the coordinates of the last round's PIQP components
 
     def round(self):
-        """The level QP with the working rows, by components; ``(z, component label of each coordinate)``."""
+        """The level QP with the working rows, by components; ``(z, the working rows in z: (CN, HN))``."""
         rows_h, rows_c = np.flatnonzero(self.work_h), np.flatnonzero(self.work_c)
         HN, CN = take_rows(self.HN, rows_h), take_rows(self.CN, rows_c)
         z, used = solve_components(
@@ -146,7 +146,7 @@ class _SparseLevel:
             big=self.big,
         )
         self.solvers |= used
-        return z, self.joined(CN, HN)
+        return z, (CN, HN)
 
     def joined(self, *rows):
         """A component label per coordinate of ``z`` for :meth:`add`: the coordinates that share a
@@ -189,10 +189,14 @@ class _SparseLevel:
             return
         self.w.opts.warm[self.w.i] = keys[np.concatenate([self.work_h, self.work_c])]
 
-    def add(self, add_h, add_c, labels) -> None:
-        """Grow the working sets: violated rows inside one component first."""
+    def add(self, add_h, add_c, rows) -> None:
+        """Grow the working sets: violated rows inside one component first.
+
+        The components are those of the last round's working ``rows`` (:meth:`joined`), found
+        here: a round after which no row joins does not need them.
+        """
         add_h = add_h & self.movable
-        _local_first(labels, (self.HN, add_h), (self.CN, add_c))
+        _local_first(self.joined(*rows), (self.HN, add_h), (self.CN, add_c))
         self.work_h |= add_h
         self.work_c |= add_c
 
