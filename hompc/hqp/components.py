@@ -5,7 +5,8 @@ does what :mod:`hompc.hqp.level_qp` does for one dense block (closed form, then 
 generation), with every piece split into the independent components of the rows in play:
 
 * :func:`components_closed_form`: the closed form and null space of an equality level, by the
-  independent blocks of ``A_p N_{p-1}`` (a dense SVD each, equal shapes batched);
+  independent blocks of ``A_p N_{p-1}`` (a dense SVD each, equal shapes batched; the factors
+  are kept for the next level with an equal matrix, :func:`level_factors`);
 * :func:`solve_components`: the QP of a working set of rows, by the components that no row of
   the set couples: most dense (eqs. 9-12 by :func:`hompc.qp.level_qp_arrays`, DAQP or quadprog), the
   large ones (many robots in a jam) sparse, PIQP naming the active rows and one sparse KKT solve
@@ -25,7 +26,15 @@ from hompc.hqp.held import as_csr, hold_scale, take_rows
 from hompc.hqp.level_qp import LevelAnswer, _dense_qp, full
 from hompc.qp import level_qp_arrays
 
-__all__ = ["SPARSE_ROUNDS", "solve_sparse_level", "row_keys", "components_closed_form", "solve_components"]
+__all__ = [
+    "SPARSE_ROUNDS",
+    "solve_sparse_level",
+    "row_keys",
+    "components_closed_form",
+    "level_factors",
+    "LevelFactors",
+    "solve_components",
+]
 
 SPARSE_ROUNDS = 200
 """Rounds of constraint generation in :func:`solve_sparse_level` before every row is put in."""
