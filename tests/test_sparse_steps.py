@@ -41,7 +41,7 @@ def test_sparse_steps_equal_the_dense_steps_on_random_hierarchies(seed):
     assert _per_level_gap(sparse, dense) <= 1e-6
 
 
-def _swap(n_robots: int, fleet: str = "omni", prune: bool = True):
+def _swap(n_robots: int, fleet: str = "omni", prune: bool = True, ordered: bool = False):
     R = max(3.0, 0.25 * n_robots)
     rng = np.random.default_rng(0)
     ang = 2 * np.pi * np.arange(n_robots) / n_robots + np.deg2rad(rng.uniform(-2, 2, n_robots))
@@ -54,7 +54,8 @@ def _swap(n_robots: int, fleet: str = "omni", prune: bool = True):
         states = [np.array([*p, np.arctan2(-p[1], -p[0])]) if i % 2 == 0 else p.copy() for i, p in enumerate(start)]
     collision = CollisionAvoidance(0.5, prune=prune)
     rest = InputMinimisation(steps=[-1], name="rest at the horizon end")
-    levels = [rest, collision, Goal(-start), InputMinimisation()]
+    goals = [Goal(-start[i], robots=[i], name=f"goal {i}") for i in range(n_robots)] if ordered else [Goal(-start)]
+    levels = [rest, collision, *goals, InputMinimisation()]
     return HOMPC(models, levels, horizon=4, dt=0.05), states, collision
 
 
@@ -85,6 +86,45 @@ def test_sparse_steps_equal_the_dense_steps_along_a_circle_swap(n_robots, fleet,
     assert worst <= 1e-6, worst
     assert any(rows < total for rows, total in kept), "the reach bound left no row out"
     assert seeded > 0, "no step was warm-started"
+
+
+@pytest.mark.parametrize("fleet", ["mixed", "omni"])
+def test_robot_ordered_goals_solved_on_their_region_equal_the_dense_steps(fleet, monkeypatch):
+    """One goal level per robot (the mixed swap's remedy 2): a level that needs a QP is solved on the
+    coordinates it can move (``_solve_local``). Every fourth step of a 2 s swap of 10 robots gives
+    the dense steps' per-level results, cold and warm-started, and the whole-block steps' too."""
+    import hompc.hqp.components as components
+    import hompc.tasks.collision
+
+    monkeypatch.setattr(hompc.tasks.collision, "PRUNE_MIN_ROWS", 0)
+    answered = []
+    real = components._solve_local
+
+    def spy(w, *args):
+        out = real(w, *args)
+        answered.append(out is not None and out.solver != "closed form")
+        return out
+
+    monkeypatch.setattr(components, "_solve_local", spy)
+    share = components.LOCAL_SHARE
+    mpc, states, _ = _swap(10, fleet, ordered=True)
+    worst, warm = 0.0, {}
+    for k in range(40):
+        res = mpc.step(states, time=k * mpc.dt)
+        if k % 4 == 0:
+            levels, _ = mpc.build(res.point)
+            dense = solve_hierarchical(levels, sparse=False)
+            for store in (None, warm):
+                local = solve_hierarchical(levels, sparse=True, warm=store)
+                local.check_priority()
+                worst = max(worst, _per_level_gap(local, dense))
+            monkeypatch.setattr(components, "LOCAL_SHARE", -1.0)  # the whole-block steps only
+            whole = solve_hierarchical(levels, sparse=True)
+            monkeypatch.setattr(components, "LOCAL_SHARE", share)
+            worst = max(worst, _per_level_gap(local, whole))
+        states = plant_step(mpc, states, res.inputs)
+    assert worst <= 1e-6, worst
+    assert sum(answered) >= 10, f"only {sum(answered)} of {len(answered)} goal levels solved on their region"
 
 
 def test_the_reach_bound_holds_for_random_plans_within_the_limits():

@@ -78,11 +78,15 @@ def solve_sparse_level(w) -> LevelAnswer:
             return LevelAnswer(z, tol, "closed form", dx=dx)
         Cx_new = w.held(h) @ (x + dx)
         over = Cx_new > bound + tol * scale
-        if over.any():  # the level's products with N give the drop test of every held row at once
-            lv = _SparseLevel(w, M, res, tol, scale)
+        closed = LevelAnswer(z, tol, "closed form", None, dx, Cx_new, True, scale)
+        if over.any():
+            local = _solve_local(w, M, res, tol, scale, np.flatnonzero(over), closed)
+            if local is not None:
+                return local
+            lv = _SparseLevel(w, M, res, tol, scale)  # its products with N: the drop test of every held row
             over &= lv.movable
         if not over.any():
-            return LevelAnswer(z, tol, "closed form", None, dx, Cx_new, True, scale)
+            return closed
         lv.add(over, np.zeros(k, dtype=bool), lv.joined())
     else:
         lv = _SparseLevel(w, M, res, tol, scale)
@@ -103,6 +107,144 @@ def solve_sparse_level(w) -> LevelAnswer:
     lv.work_c[:] = True
     z, _ = lv.round()
     return LevelAnswer(z, tol, ", ".join(sorted(lv.solvers)), None)
+
+
+LOCAL_SHARE = 0.25
+"""An equality level whose rows touch at most this share of the coordinates ``z`` is solved on a
+region of them first (:func:`_solve_local`)."""
+
+
+def _solve_local(w, M, res, tol, scale, over: np.ndarray, closed: LevelAnswer) -> LevelAnswer | None:
+    """The QP of an equality level that touches a few coordinates, on the coordinates it can move.
+
+    A goal level of one robot in a fleet (the mixed swap has one per robot) has rows on that robot
+    only. Its QP is ``min 1/2 ||M z + res||^2 + sigma/2 ||z||^2`` s.t. the held rows ``H z <=
+    held_gap``, and constraint generation needs only the held rows it violates: the working set
+    ``W``, which starts with the rows the closed form violates (``over``, a mask's indices) and the
+    rows the last MPC step ended with (``opts.warm``). The QP with the rows ``W`` splits into the
+    components that the rows of ``M`` and ``W`` join (:func:`_live_region`); outside those of
+    ``M``'s columns its optimum is ``z = 0``, since the cost there is ``sigma/2 ||z||^2`` alone and
+    every held row holds at ``z = 0``. So one dense QP on those components' coordinates ``Z`` (the
+    dense solvers of :func:`hompc.backends.quadprog_backend.dense_qp`) answers the round, with no
+    product of ``N`` with every held row and no components of every coordinate, which is what the
+    whole-block steps (:class:`_SparseLevel`) pay in every level. Rows the answer violates join
+    ``W`` until none does. Then the answer, zero outside ``Z``, is the optimum of the whole level
+    QP: every held row holds, the rows outside the QP carry no multiplier, and the gradient outside
+    ``Z`` is zero. A held row that no longer touches a free variable (the drop test) never joins,
+    as in :func:`solve_sparse_level`.
+
+    Measured on two captured crowded steps of the 50-robot mixed swap (one QP of this kind per goal
+    level, the two paths interleaved in one process, ``LOCAL_SHARE = -1`` turning this one off):
+    0.75 and 0.77 of the whole-block steps' time for the step (medians of 6 runs each; fastest
+    runs 0.73 and 0.76).
+
+    Returns the level's answer (``closed``, the closed form's, when no violated row passes the
+    drop test); ``None`` when this does not apply (no ``N`` yet, ``M`` touching more than
+    ``LOCAL_SHARE`` of the coordinates, a backend other than the default), when the QP on ``Z``
+    is one the whole-block steps would give PIQP (``n^2 m >= SPARSE_QP_MIN_WORK``), or when the
+    dense solvers refuse it: the whole-block steps then decide.
+    """
+    N, h, nz, opts = w.N, w.h, w.nz, w.opts
+    cols_M = np.unique(M.indices)
+    if N is None or cols_M.size > LOCAL_SHARE * nz or type(opts.be) is not QuadprogBackend:
+        return None
+    keys = None
+    rows = over
+    if opts.warm is not None:
+        keys = w.row_keys()[:h]
+        last = opts.warm.get(w.i)
+        if last is not None and last.size:
+            seen = _in_sorted(keys, np.sort(last))
+            seen[over] = True
+            rows = np.flatnonzero(seen)
+    norms = w.row_norms()
+    H = as_csr(take_rows(w.C_all, rows) @ N)
+    keep = w.still_touch(H, norms[rows])
+    if not keep[np.searchsorted(rows, over)].any():  # no row the closed form violates can move
+        return closed
+    W, blocks = rows[keep], [H if keep.all() else take_rows(H, np.flatnonzero(keep))]
+    held_x = w.Cx_all[:h]
+    limit = w.bound_all[:h] + tol * scale
+    held_gap = limit - held_x
+    working = np.zeros(h, dtype=bool)
+    working[W] = True
+    solvers = set()
+    for _ in range(SPARSE_ROUNDS):
+        ptr, ind, dat = _stacked(blocks)
+        Z, live = _live_region(cols_M, M, ptr, ind, nz)
+        if float(Z.size) ** 2 * np.count_nonzero(live) >= SPARSE_QP_MIN_WORK:
+            return None  # a component the whole-block steps give PIQP
+        position = np.full(nz, -1, dtype=np.int64)
+        position[Z] = np.arange(Z.size)
+        Mz = _dense_rows(M.indptr, M.indices, M.data, position, Z.size)
+        Hz = _dense_rows(ptr, ind, dat, position, Z.size, live)
+        Q, p, G, rhs = level_qp_arrays(
+            Mz, res, np.zeros((0, Z.size)), np.zeros(0), Hz, held_gap[W[live]], opts.sigma
+        )
+        xi, solver = _dense_qp(Q, p, G, rhs)
+        if xi is None:
+            return None
+        solvers.add(solver)
+        z = np.zeros(nz)
+        z[Z] = xi
+        dx = N @ z
+        new = np.flatnonzero(~working & (held_x + w.held(h) @ dx > limit))
+        if new.size:
+            H = as_csr(take_rows(w.C_all, new) @ N)
+            keep = w.still_touch(H, norms[new])
+            new = new[keep]
+        if not new.size:
+            if keys is not None:
+                opts.warm[w.i] = keys[W]
+            return LevelAnswer(z, tol, ", ".join(sorted(solvers)), None, dx)
+        working[new] = True
+        W = np.concatenate([W, new])
+        blocks.append(H if keep.all() else take_rows(H, np.flatnonzero(keep)))
+    return None
+
+
+def _stacked(blocks) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The CSR matrices ``blocks`` stacked: ``(indptr, indices, data)``."""
+    if len(blocks) == 1:
+        B = blocks[0]
+        return B.indptr, B.indices, B.data
+    ends = np.cumsum([B.indptr[-1] for B in blocks])
+    ptr = np.concatenate([blocks[0].indptr] + [B.indptr[1:] + e for B, e in zip(blocks[1:], ends[:-1])])
+    return ptr, np.concatenate([B.indices for B in blocks]), np.concatenate([B.data for B in blocks])
+
+
+def _live_region(cols_M: np.ndarray, M, ptr: np.ndarray, ind: np.ndarray, nz: int):
+    """The coordinates of the working rows' QP that can move, and which working rows lie there.
+
+    The QP's coordinates ``Z`` split into the components that the rows of ``M`` and the working
+    rows (``ptr``, ``ind``: their CSR structure in ``z``) join. In a component without a row of
+    ``M`` the cost is ``sigma/2 ||z||^2`` alone and every working row holds at ``z = 0`` (its gap
+    is at least the hold margin), so ``z = 0`` there. Returns ``(the coordinates of the components
+    of M's columns, increasing; a mask of the working rows inside them)``.
+    """
+    Z = np.unique(np.concatenate([cols_M, ind]))
+    position = np.full(nz, -1, dtype=np.int64)
+    position[Z] = np.arange(Z.size)
+    labels = _row_labels([(position[M.indices], M.indptr), (position[ind], ptr)], Z.size)
+    wanted = np.zeros(int(labels.max()) + 1, dtype=bool)
+    wanted[labels[position[cols_M]]] = True
+    live = wanted[labels[position[ind[ptr[:-1]]]]]  # every working row has an entry (the drop test)
+    return Z[wanted[labels]], live
+
+
+def _dense_rows(ptr, ind, dat, position: np.ndarray, width: int, rows: np.ndarray | None = None) -> np.ndarray:
+    """The rows of a CSR matrix (``ptr``, ``ind``, ``dat``), those of the mask ``rows`` if given, as
+    a dense array in the columns that ``position`` maps theirs to (no repeated entries)."""
+    entry_row = np.repeat(np.arange(ptr.size - 1), np.diff(ptr))
+    if rows is None:
+        out = np.zeros((ptr.size - 1, width))
+        out[entry_row, position[ind[ptr[0] : ptr[-1]]]] = dat[ptr[0] : ptr[-1]]
+        return out
+    new_row = np.cumsum(rows) - 1
+    inside = rows[entry_row]
+    out = np.zeros((int(np.count_nonzero(rows)), width))
+    out[new_row[entry_row[inside]], position[ind[inside]]] = dat[inside]
+    return out
 
 
 class _SparseLevel:
