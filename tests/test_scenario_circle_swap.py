@@ -274,6 +274,17 @@ def test_motion_tasks_select_what_moves_and_what_turns():
         HOMPC(fleet, [GoalHeading(np.zeros((2, 2)), robots=[1])], horizon=3)
 
 
+def test_unicycle_backing_towards_a_near_goal_keeps_backing_in_with_reverse():
+    """Approach heading with ``reverse``: facing away from a goal 1 m behind is aligned already, so
+    the unicycle does not stop to turn by pi but backs in (v < 0), turning by almost nothing."""
+    goal = np.array([[1.0, 0.0]])
+    approach = GoalHeading(goal, far=2.0, stop_angle=0.5, reverse=True)
+    mpc = HOMPC([Unicycle(discretisation="midpoint")], [approach, Goal(goal)], horizon=4, dt=0.05)
+    res = mpc.step([np.array([0.0, 0.0, np.pi])])
+    assert res.inputs[0][0] < -0.5 and abs(res.inputs[0][1]) < 1e-6
+    assert Parameters().approach_reverse  # the swap's default
+
+
 def test_unicycle_facing_away_from_a_near_goal_turns_in_place():
     """Approach heading, stop angle 0.5 rad: a unicycle facing away from a goal 1 m off keeps v = 0 and turns."""
     goal = np.array([[1.0, 0.0]])

@@ -178,9 +178,7 @@ def _solve_local(w, M, res, tol, scale, over: np.ndarray, closed: LevelAnswer) -
         position[Z] = np.arange(Z.size)
         Mz = _dense_rows(M.indptr, M.indices, M.data, position, Z.size)
         Hz = _dense_rows(ptr, ind, dat, position, Z.size, live)
-        Q, p, G, rhs = level_qp_arrays(
-            Mz, res, np.zeros((0, Z.size)), np.zeros(0), Hz, held_gap[W[live]], opts.sigma
-        )
+        Q, p, G, rhs = level_qp_arrays(Mz, res, np.zeros((0, Z.size)), np.zeros(0), Hz, held_gap[W[live]], opts.sigma)
         xi, solver = _dense_qp(Q, p, G, rhs)
         if xi is None:
             return None

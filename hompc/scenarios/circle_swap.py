@@ -96,7 +96,14 @@ still 0.1 m off after 25 s. Within 2 m of its goal a unicycle gets the heading l
 *above* the goals. If it faces more than 0.5 rad away from the goal (or from the open
 direction), its moving input ``v`` is also held at zero: it stops, turns in place, then
 drives in. It has no rows within 1 cm of the goal, where the bearing is noise. That is
-where the unicycle stops (final errors below 1 cm).
+where the unicycle stops (final errors below 1 cm). Facing away from the target heading counts
+as facing it (``approach_reverse``): the goal level may drive a unicycle backwards, and one that
+backs towards its goal keeps backing in instead of stopping at 2 m to turn by pi (2.5 s at
+1 rad/s). In the 50-robot mixed swap (seed 0) a robot low in the goal order, pushed back most of
+the way to its start, lost those 2.5 s: with the goal levels solved on their regions
+(:func:`hompc.hqp.components.solve_sparse_level`) it came in at 22.6 s, after the default
+duration. With ``approach_reverse`` the last robot of seeds 0 to 3 comes in at 20.25, 18.3, 20.95
+and 16.75 s.
 
 Weighted baseline (``method="weighted"``): the same tasks, with one goal task for all
 robots, in one QP. The model levels are hard. The task at position ``p`` of (terminal rest,
@@ -196,6 +203,8 @@ class Parameters:
         approach_stop_angle: in the approach, a unicycle facing farther than this from its
             target heading [rad] also holds ``v = 0`` (turns in place); ``None``: never.
         approach_near_m: the approach level has no rows this close to the goal.
+        approach_reverse: in the approach, facing away from the target heading is as good as
+            facing it: a unicycle backing towards its goal keeps backing in.
         model_error_margin: widen the pairs with unicycles by :func:`position_error_bound`.
         speed_limit_mps: a tighter speed bound in every robot's input limits (``|v|``, and
             ``|vx|``, ``|vy|`` of an omnidirectional robot); ``None`` keeps the models' 5 m/s.
@@ -218,6 +227,7 @@ class Parameters:
     heading_clearance_m: float = 0.1
     approach_heading_m: float = 2.0
     approach_stop_angle: float | None = 0.5
+    approach_reverse: bool = True
     approach_near_m: float = 0.01
     model_error_margin: bool = True
     speed_limit_mps: float | None = None
@@ -420,6 +430,7 @@ def build(method: str, kappa: float, p: Parameters) -> tuple[HOMPC, dict]:
                 near=p.approach_near_m,
                 far=p.approach_heading_m,
                 stop_angle=p.approach_stop_angle,
+                reverse=p.approach_reverse,
                 name="approach heading",
             )
             if approach

@@ -109,6 +109,8 @@ class GoalHeading(FleetTask):
         stop_angle: a robot whose first heading row asks to turn by more than this [rad]
             also gets rows ``u~_{i,k,c} = -u_bar_{i,k,c}`` for its moving inputs ``c``
             (:func:`moving_inputs`) at every step: it stops and turns in place. ``None``: never.
+        reverse: the robot may face ``phi`` or ``phi + pi`` (drive in forwards or backwards):
+            each row asks for the nearer of the two, so the turn is at most ``pi / 2``.
         robots, steps, name: see :class:`~hompc.tasks.base.FleetTask`.
     """
 
@@ -123,6 +125,7 @@ class GoalHeading(FleetTask):
         near: float = 0.05,
         far: float = np.inf,
         stop_angle: float | None = None,
+        reverse: bool = False,
         robots=None,
         steps=None,
         name: str | None = None,
@@ -140,6 +143,7 @@ class GoalHeading(FleetTask):
         self.near = float(near)
         self.far = float(far)
         self.stop_angle = None if stop_angle is None else float(stop_angle)
+        self.reverse = bool(reverse)
         self.blocking_distance = float(blocking_distance)
 
     def check(self, fleet, horizon, robots) -> None:
@@ -182,6 +186,8 @@ class GoalHeading(FleetTask):
         phi, to_goal = self.targets(point)
         theta = np.stack([point.states(i)[steps, lay.fleet[i].state_index("theta")] for i in robots])
         error = (phi - theta + np.pi) % (2.0 * np.pi) - np.pi
+        if self.reverse:  # facing phi + pi is as good: the nearer of the two, in [-pi/2, pi/2)
+            error = (error + np.pi / 2) % np.pi - np.pi / 2
         inside = (to_goal > self.near) & (to_goal <= self.far)  # (m, q)
         keep = inside.ravel()
         comps = np.array([lay.fleet[i].state_index("theta") for i in robots])
