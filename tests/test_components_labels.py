@@ -108,7 +108,8 @@ def _closed_form_by_every_component(M, res, sigma, tau):
     ``components_closed_form`` keeps while it handles the free columns all at once). Each group of
     equal blocks is factored by the same SVD, ``block_minimisers`` and ``_null_entries``: what is
     compared is the grouping and layout."""
-    from hompc.hqp.components import _null_entries, _Parts, block_minimisers
+    from hompc.hqp.components import _null_entries, _Parts
+    from hompc.hqp.nullspace import block_minimisers
 
     nz = M.shape[1]
     z = np.zeros(nz)

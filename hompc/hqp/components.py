@@ -24,6 +24,7 @@ import scipy.sparse as sp
 from hompc.backends.quadprog_backend import QuadprogBackend
 from hompc.hqp.held import as_csr, hold_scale, take_rows
 from hompc.hqp.level_qp import LevelAnswer, _dense_qp, full
+from hompc.hqp.nullspace import block_minimisers
 from hompc.qp import level_qp_arrays
 
 __all__ = [
@@ -157,21 +158,15 @@ def _solve_local(w, M, res, tol, scale, over: np.ndarray, closed: LevelAnswer) -
     cols_M = np.unique(M.indices)
     if N is None or cols_M.size > LOCAL_SHARE * nz or type(opts.be) is not QuadprogBackend:
         return None
-    keys = None
+    keys, seen = _remembered(w, h)
     rows = over
-    if opts.warm is not None:
-        keys = w.row_keys()[:h]
-        last = opts.warm.get(w.i)
-        if last is not None and last.size:
-            seen = _in_sorted(keys, np.sort(last))
-            seen[over] = True
-            rows = np.flatnonzero(seen)
-    norms = w.row_norms()
-    H = as_csr(take_rows(w.C_all, rows) @ N)
-    keep = w.still_touch(H, norms[rows])
+    if seen is not None:
+        seen[over] = True
+        rows = np.flatnonzero(seen)
+    W, H, keep = _movable_rows(w, rows)
     if not keep[np.searchsorted(rows, over)].any():  # no row the closed form violates can move
         return closed
-    W, blocks = rows[keep], [H if keep.all() else take_rows(H, np.flatnonzero(keep))]
+    blocks = [H]
     held_x = w.Cx_all[:h]
     limit = w.bound_all[:h] + tol * scale
     held_gap = limit - held_x
@@ -197,17 +192,21 @@ def _solve_local(w, M, res, tol, scale, over: np.ndarray, closed: LevelAnswer) -
         dx = N @ z
         new = np.flatnonzero(~working & (held_x + w.held(h) @ dx > limit))
         if new.size:
-            H = as_csr(take_rows(w.C_all, new) @ N)
-            keep = w.still_touch(H, norms[new])
-            new = new[keep]
+            new, H, _ = _movable_rows(w, new)
         if not new.size:
             if keys is not None:
                 opts.warm[w.i] = keys[W]
             return LevelAnswer(z, tol, ", ".join(sorted(solvers)), None, dx)
         working[new] = True
         W = np.concatenate([W, new])
-        blocks.append(H if keep.all() else take_rows(H, np.flatnonzero(keep)))
+        blocks.append(H)
     return None
+
+
+def _movable_rows(w, rows: np.ndarray):
+    """Of the held ``rows``, those that pass the drop test, their ``C N`` (CSR) and the test's mask."""
+    H, keep = w.in_z(rows)
+    return rows[keep], (H if keep.all() else take_rows(H, np.flatnonzero(keep))), keep
 
 
 def _stacked(blocks) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -243,9 +242,10 @@ def _dense_rows(ptr, ind, dat, position: np.ndarray, width: int, rows: np.ndarra
     """The rows of a CSR matrix (``ptr``, ``ind``, ``dat``), those of the mask ``rows`` if given, as
     a dense array in the columns that ``position`` maps theirs to (no repeated entries)."""
     entry_row = np.repeat(np.arange(ptr.size - 1), np.diff(ptr))
+    ind, dat = ind[ptr[0] : ptr[-1]], dat[ptr[0] : ptr[-1]]
     if rows is None:
         out = np.zeros((ptr.size - 1, width))
-        out[entry_row, position[ind[ptr[0] : ptr[-1]]]] = dat[ptr[0] : ptr[-1]]
+        out[entry_row, position[ind]] = dat
         return out
     new_row = np.cumsum(rows) - 1
     inside = rows[entry_row]
@@ -313,14 +313,9 @@ class _SparseLevel:
 
         Returns the keys of this call's rows (``None`` without a warm store).
         """
-        warm = self.w.opts.warm
-        if warm is None:
-            return None
         w = self.w
-        keys = w.row_keys()[: w.h + w.k]
-        last = warm.get(w.i)
-        if last is not None and last.size:
-            seen = _in_sorted(keys, np.sort(last))
+        keys, seen = _remembered(w, w.h + w.k)
+        if seen is not None:
             self.work_h |= seen[: w.h] & self.movable
             self.work_c |= seen[w.h :]
         return keys
@@ -360,6 +355,20 @@ class _SparseLevel:
                 np.repeat(np.arange(rows.size), np.diff(sub.indptr)), weights=self.big[sub.indices], minlength=rows.size
             )
             self.work_h[rows[touches > 0]] = True
+
+
+def _remembered(w, count: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The keys of the first ``count`` stacked rows and which of them the last call of this level
+    ended with (``opts.warm``): ``(keys, mask)``; ``(None, None)`` without a warm store, ``(keys,
+    None)`` when it holds no rows for the level."""
+    warm = w.opts.warm
+    if warm is None:
+        return None, None
+    keys = w.row_keys()[:count]
+    last = warm.get(w.i)
+    if last is None or not last.size:
+        return keys, None
+    return keys, _in_sorted(keys, np.sort(last))
 
 
 def _in_sorted(keys: np.ndarray, table: np.ndarray) -> np.ndarray:
@@ -579,14 +588,6 @@ def components_closed_form(M, res: np.ndarray, sigma: float, tau: float):
     for cols, rows, U, s, Vt in f.blocks:
         z[cols] = block_minimisers(U, s, Vt, res[rows], sigma)
     return z, (f.V, f.rank)
-
-
-def block_minimisers(U, s, Vt, rs, sigma: float) -> np.ndarray:
-    """(B, n_b) ``argmin ||M_j z + r_j||^2 + sigma ||z||^2`` of each block ``M_j = U_j S_j Vt_j`` of a stack
-    (``rs``: (B, m_b), each block's residual): ``z_j = -V_j S_j (S_j^2 + sigma)^-1 U_j^T r_j``."""
-    q = s.shape[1]
-    coef = (s / (s * s + sigma)) * np.einsum("bmq,bm->bq", U[:, :, :q], rs)
-    return -np.einsum("bqz,bq->bz", Vt[:, :q, :], coef)
 
 
 class LevelFactors:

@@ -210,11 +210,17 @@ def blockwise_first_level(A, b, x, sigma: float, tau: float):
     z = np.zeros(n)
     residual = A @ x - b
     for cols, rows, U, s, Vt in factors:
-        r = residual[rows]
-        q = s.shape[1]
-        coef = (s / (s * s + sigma)) * np.einsum("bmq,bm->bq", U[:, :, :q], r)
-        z[cols] = -np.einsum("bqz,bq->bz", Vt[:, :q, :], coef)
+        z[cols] = block_minimisers(U, s, Vt, residual[rows], sigma)
     return z, (N, rank)
+
+
+def block_minimisers(U, s, Vt, rs, sigma: float) -> np.ndarray:
+    """(B, n_b) ``argmin ||M_j z + r_j||^2 + sigma ||z||^2`` of each block ``M_j = U_j S_j Vt_j`` of a stack
+    (``rs``: (B, m_b), each block's residual): ``z_j = -V_j S_j (S_j^2 + sigma)^-1 U_j^T r_j``, as
+    :func:`svd_closed_form` for one matrix."""
+    q = s.shape[1]
+    coef = (s / (s * s + sigma)) * np.einsum("bmq,bm->bq", U[:, :, :q], rs)
+    return -np.einsum("bqz,bq->bz", Vt[:, :q, :], coef)
 
 
 FIRST_LEVEL_CACHE: dict = {}

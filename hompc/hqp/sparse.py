@@ -85,9 +85,13 @@ class SparseBlock(OneBlock):
         """For held ``rows``: whether ``||c N|| > drop_tolerance ||c||`` (the row still touches a free variable)."""
         if rows.size == 0:
             return np.ones(0, dtype=bool)
+        return self.in_z(rows)[1]
+
+    def in_z(self, rows: np.ndarray) -> tuple[sp.csr_array, np.ndarray]:
+        """For stacked ``rows``: ``C N`` (CSR, the rows in ``z``) and the drop test of :meth:`touching`."""
         C = take_rows(self.C_all, rows)
-        CN = C if self.N is None else C @ self.N
-        return self.still_touch(CN, self.row_norms()[rows])
+        CN = as_csr(C if self.N is None else C @ self.N)
+        return CN, self.still_touch(CN, self.row_norms()[rows])
 
     def still_touch(self, CN, norms: np.ndarray) -> np.ndarray:
         """The drop test of :mod:`hompc.hqp.held` on rows ``C N`` whose ``||c||`` are ``norms``."""
