@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from hompc.hqp.components import _join, _labels
+from hompc.hqp.components import _join, _labels, _live_region, _rows_with_keys
 
 
 def _union_find(mats, nz):
@@ -224,3 +224,30 @@ def test_level_factors_keep_only_the_most_recent():
     _, (V_again, _) = components.components_closed_form(first, np.ones(9), 1e-6, 1e-6)
     assert V_again is not V_first
     np.testing.assert_array_equal(V_again.toarray(), V_first.toarray())
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_the_live_region_is_the_union_find_components_of_the_goal_columns(seed):
+    # the goal level's columns (a robot's) and the working rows: the coordinates reached are those
+    # of the components holding a goal column, the live rows those inside them
+    rng = np.random.default_rng(100 + seed)
+    nz = int(rng.integers(8, 90))
+    W = sp.random_array(
+        (int(rng.integers(1, 50)), nz), density=float(rng.uniform(0.02, 0.08)), random_state=rng, format="csr"
+    )
+    W = sp.csr_array(W[np.diff(W.indptr) > 0])  # every working row has an entry (the drop test)
+    cols_M = np.unique(rng.integers(0, nz, size=int(rng.integers(1, 6))))
+    Z, live = _live_region(cols_M, W.indptr, W.indices, nz)
+    labels = _union_find([W], nz)
+    want = np.isin(labels, labels[cols_M])
+    assert np.array_equal(Z, np.flatnonzero(want))
+    assert np.array_equal(live, want[W.indices[W.indptr[:-1]]])
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_rows_with_keys_equal_isin_with_repeated_keys(seed):
+    rng = np.random.default_rng(seed)
+    keys = rng.integers(0, 40, size=int(rng.integers(1, 200)))  # repeats: equal rows share a key
+    order = np.argsort(keys, kind="stable")
+    wanted = rng.integers(0, 50, size=int(rng.integers(1, 30)))  # repeats and keys no row has
+    assert np.array_equal(_rows_with_keys(keys[order], order, wanted), np.isin(keys, wanted))

@@ -175,7 +175,7 @@ def _solve_local(w, M, res, tol, scale, over: np.ndarray, closed: LevelAnswer) -
     solvers = set()
     for _ in range(SPARSE_ROUNDS):
         ptr, ind, dat = _stacked(blocks)
-        Z, live = _live_region(cols_M, M, ptr, ind, nz)
+        Z, live = _live_region(cols_M, ptr, ind, nz)
         if float(Z.size) ** 2 * np.count_nonzero(live) >= SPARSE_QP_MIN_WORK:
             return None  # a component the whole-block steps give PIQP
         position = np.full(nz, -1, dtype=np.int64)
@@ -219,23 +219,32 @@ def _stacked(blocks) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return ptr, np.concatenate([B.indices for B in blocks]), np.concatenate([B.data for B in blocks])
 
 
-def _live_region(cols_M: np.ndarray, M, ptr: np.ndarray, ind: np.ndarray, nz: int):
+def _live_region(cols_M: np.ndarray, ptr: np.ndarray, ind: np.ndarray, nz: int):
     """The coordinates of the working rows' QP that can move, and which working rows lie there.
 
-    The QP's coordinates ``Z`` split into the components that the rows of ``M`` and the working
-    rows (``ptr``, ``ind``: their CSR structure in ``z``) join. In a component without a row of
+    The QP's coordinates split into the components that the rows of ``M`` and the working rows
+    (``ptr``, ``ind``: their CSR structure in ``z``) join. In a component without a column of
     ``M`` the cost is ``sigma/2 ||z||^2`` alone and every working row holds at ``z = 0`` (its gap
-    is at least the hold margin), so ``z = 0`` there. Returns ``(the coordinates of the components
-    of M's columns, increasing; a mask of the working rows inside them)``.
+    is at least the hold margin), so ``z = 0`` there. The components of ``M``'s columns are
+    reached from those columns: each round takes in the working rows that touch a reached
+    coordinate and then their coordinates, until no row joins (a few rounds: a goal level's
+    robot and its neighbours in contact). Returns ``(the coordinates reached, increasing; a mask
+    of the working rows inside them)``.
     """
-    Z = np.unique(np.concatenate([cols_M, ind]))
-    position = np.full(nz, -1, dtype=np.int64)
-    position[Z] = np.arange(Z.size)
-    labels = _row_labels([(position[M.indices], M.indptr), (position[ind], ptr)], Z.size)
-    wanted = np.zeros(int(labels.max()) + 1, dtype=bool)
-    wanted[labels[position[cols_M]]] = True
-    live = wanted[labels[position[ind[ptr[:-1]]]]]  # every working row has an entry (the drop test)
-    return Z[wanted[labels]], live
+    m = ptr.size - 1
+    ind = ind[ptr[0] : ptr[-1]]
+    row_of = np.repeat(np.arange(m), np.diff(ptr))  # the row of each entry
+    reached = np.zeros(nz, dtype=bool)
+    reached[cols_M] = True
+    live = np.zeros(m, dtype=bool)
+    while True:
+        new = np.zeros(m, dtype=bool)
+        new[row_of[reached[ind]]] = True
+        new &= ~live
+        if not new.any():
+            return np.flatnonzero(reached), live
+        live |= new
+        reached[ind[new[row_of]]] = True
 
 
 def _dense_rows(ptr, ind, dat, position: np.ndarray, width: int, rows: np.ndarray | None = None) -> np.ndarray:
@@ -368,15 +377,19 @@ def _remembered(w, count: int) -> tuple[np.ndarray | None, np.ndarray | None]:
     last = warm.get(w.i)
     if last is None or not last.size:
         return keys, None
-    return keys, _in_sorted(keys, np.sort(last))
+    return keys, _rows_with_keys(*w.sorted_keys(), last)[:count]
 
 
-def _in_sorted(keys: np.ndarray, table: np.ndarray) -> np.ndarray:
-    """``np.isin(keys, table)`` for a sorted, non-empty ``table``, by binary search (a fifth of
-    ``np.isin``'s time for the 1,000-2,000 keys of a level and its few hundred remembered ones)."""
-    at = np.searchsorted(table, keys)
-    at[at == table.size] = 0
-    return table[at] == keys
+def _rows_with_keys(ordered: np.ndarray, rows: np.ndarray, wanted: np.ndarray) -> np.ndarray:
+    """A mask of the rows whose key is one of ``wanted``: ``np.isin(keys, wanted)``, from the keys
+    sorted once (``ordered = keys[rows]``). A binary search per wanted key (a level remembers a
+    few hundred) where ``np.isin`` or a search per row would go through all 1,000-2,000 keys."""
+    lo = np.searchsorted(ordered, wanted, side="left")
+    counts = np.searchsorted(ordered, wanted, side="right") - lo
+    at = np.repeat(lo - np.cumsum(counts) + counts, counts) + np.arange(int(counts.sum()))
+    mask = np.zeros(ordered.size, dtype=bool)
+    mask[rows[at]] = True
+    return mask
 
 
 _KEY_WEIGHTS = np.random.default_rng(20250101).integers(1, 2**62, size=4096, dtype=np.int64)

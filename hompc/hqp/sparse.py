@@ -69,6 +69,7 @@ class SparseBlock(OneBlock):
         self.steps: list[tuple] = []
         self._norms = None  # ||c|| of every stacked row, when first needed
         self._keys = None  # the warm start's key of every stacked row, when first needed
+        self._sorted = None  # those keys in increasing order and their rows, when first needed
         self._held: dict[int, sp.csr_array] = {}  # C_all[:h], cut once per h (held)
 
     solve_level_qp = components.solve_sparse_level
@@ -102,6 +103,14 @@ class SparseBlock(OneBlock):
         if self._keys is None:
             self._keys = components.row_keys(self.C_all, self.off)
         return self._keys
+
+    def sorted_keys(self) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`row_keys` in increasing order and the rows they belong to, ``(keys, rows)``, once."""
+        if self._sorted is None:
+            keys = self.row_keys()
+            rows = np.argsort(keys, kind="stable")
+            self._sorted = (keys[rows], rows)
+        return self._sorted
 
     def row_norms(self) -> np.ndarray:
         """``||c||`` of every stacked inequality row, computed once."""
