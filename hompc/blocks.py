@@ -209,6 +209,7 @@ class _Split:
         self.comp = relabel[comp.reshape(-1)]
         self.K = K = order.size
         self.witness = None
+        self._empty = None
         if K == 1:
             if witness:
                 self.witness = _spanning_entries(graph, mats, offsets, n_rows, n)
@@ -248,20 +249,33 @@ class _Split:
         """``[(cols (B, nb), [rows (B, m_q) per matrix q])]``, one item per group."""
         G = self.size.size
         rows = []
+        none = [np.zeros((B, 0), dtype=np.int64) for B in self.size.tolist()]  # a group without rows in q
         for q, rc in enumerate(self.row_comp):
             height = self.height[:, q]
+            out = list(none)
+            rows.append(out)
+            if not rc.size:
+                continue
             starts = np.concatenate([[0], np.cumsum(self.size * height)])
             buf = np.empty(int(starts[-1]), dtype=np.int64)
             g = self.group[rc]
             buf[starts[g] + self.member[rc] * height[g] + self.row_local[q]] = np.arange(rc.size)
-            rows.append([buf[starts[j] : starts[j + 1]].reshape(self.size[j], height[j]) for j in range(G)])
+            for j in np.flatnonzero(height).tolist():  # a fleet's goal level has rows in one group
+                out[j] = buf[starts[j] : starts[j + 1]].reshape(self.size[j], height[j])
         return [(self.cols[j], [r[j] for r in rows]) for j in range(G)]
+
+    def empty_blocks(self) -> list[np.ndarray]:
+        """Per group, the block ``(B, 0, nb)`` of a matrix without rows there (one shared array: it has no entries)."""
+        if self._empty is None:
+            self._empty = [np.zeros((B, 0, nb)) for B, nb in zip(self.size.tolist(), self.nb.tolist())]
+        return self._empty
 
     def blocks(self, q: int, mat, wanted: np.ndarray) -> list[np.ndarray | None]:
         """Per group, the dense blocks (B, m_q, nb) of matrix ``q`` from its entries ``mat``
         (``None`` for the groups that ``wanted`` (G,) leaves out)."""
-        _, nz_row, nz_col, nz_val = mat
-        G = self.size.size
+        m, nz_row, nz_col, nz_val = mat
+        if m == 0:  # no rows in any block
+            return [e if w else None for e, w in zip(self.empty_blocks(), wanted.tolist())]
         height = self.height[:, q]
         cells = np.where(wanted, self.size * height * self.nb, 0)
         starts = np.concatenate([[0], np.cumsum(cells)])
@@ -273,10 +287,10 @@ class _Split:
             comp, g, nz_row, nz_col, nz_val = comp[keep], g[keep], nz_row[keep], nz_col[keep], nz_val[keep]
         where = starts[g] + (self.member[comp] * height[g] + self.row_local[q][nz_row]) * self.nb[g]
         buf[where + self.local[nz_col]] = nz_val
-        return [
-            buf[starts[j] : starts[j + 1]].reshape(self.size[j], height[j], self.nb[j]) if wanted[j] else None
-            for j in range(G)
-        ]
+        out = [e if w else None for e, w in zip(self.empty_blocks(), wanted.tolist())]
+        for j in np.flatnonzero(wanted & (height > 0)).tolist():
+            out[j] = buf[starts[j] : starts[j + 1]].reshape(self.size[j], height[j], self.nb[j])
+        return out
 
 
 def _spanning_entries(graph, mats, offsets, n_rows: int, n: int) -> dict:
@@ -333,10 +347,11 @@ def _gather_sparse(tasks, mats, split: _Split, structure) -> Blocks:
 
     def cut(wanted: np.ndarray) -> list[list]:
         flat = [[] for _ in structure]
+        none = [np.zeros((B, 0)) for B in split.size.tolist()]  # the vector of a group without rows in q
         for p, t in enumerate(tasks):
             for q, vec in ((2 * p, t.b), (2 * p + 1, t.d)):
-                for levels, (_, rows), block in zip(flat, structure, split.blocks(q, mats[q], wanted)):
-                    levels += [block, vec[rows[q]]]
+                for levels, (_, rows), block, empty in zip(flat, structure, split.blocks(q, mats[q], wanted), none):
+                    levels += [block, vec[rows[q]] if rows[q].shape[1] else empty]
         return [[tuple(f[4 * p : 4 * p + 4]) for p in range(len(tasks))] for f in flat]
 
     now = cut(~later) if not later.all() else [None] * len(structure)

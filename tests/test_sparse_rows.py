@@ -362,6 +362,19 @@ def test_caches_follow_selection_and_layout_changes():
         _assert_same_rows(type(task)().rows(small), small_rows)
 
 
+@pytest.mark.parametrize("shape", [(0, 804), (5, 0), (0, 0)])
+def test_empty_levels_become_empty_csr_of_their_shape(shape):
+    """A level without rows (an empty ndarray) and a cut with no rows give csr arrays without entries."""
+    from hompc.hqp.held import as_csr, take_rows
+
+    got, want = as_csr(np.zeros(shape)), sp.csr_array(np.zeros(shape))
+    assert type(got) is sp.csr_array and got.shape == want.shape and got.nnz == 0
+    np.testing.assert_array_equal(got.indptr, want.indptr)
+    cut = take_rows(np.zeros(shape), np.zeros(0, dtype=int), np.full(shape[1], -1), 3)
+    assert type(cut) is sp.csr_array and cut.shape == (0, 3) and cut.nnz == 0
+    assert take_rows(sp.csr_array(np.ones((4, 6))), []).shape == (0, 6)
+
+
 @pytest.mark.parametrize("seed", range(6))
 def test_take_rows_equals_scipys_row_and_column_indexing(seed):
     """take_rows gathers M[rows] (and [:, cols]) with the entries, order and shape that scipy's indexing gives."""

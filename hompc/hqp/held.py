@@ -47,7 +47,16 @@ def row_norms(C_all, drops: list, drop_tolerance: float) -> tuple[np.ndarray, np
 
 def as_csr(M) -> sp.csr_array:
     """``M`` as a ``csr_array`` (no copy when it already is one)."""
-    return M if type(M) is sp.csr_array else sp.csr_array(M)
+    if type(M) is sp.csr_array:
+        return M
+    if type(M) is np.ndarray and M.size == 0:  # a level without rows: scipy's conversion costs 0.1 ms
+        return _empty_csr(*M.shape)
+    return sp.csr_array(M)
+
+
+def _empty_csr(m: int, n: int) -> sp.csr_array:
+    """An ``(m, n)`` ``csr_array`` without entries."""
+    return sp.csr_array((np.zeros(0), np.zeros(0, dtype=np.int32), np.zeros(m + 1, dtype=np.int32)), shape=(m, n))
 
 
 def take_rows(M, rows: np.ndarray, position: np.ndarray | None = None, width: int | None = None) -> sp.csr_array:
@@ -57,8 +66,10 @@ def take_rows(M, rows: np.ndarray, position: np.ndarray | None = None, width: in
     (the number of new columns), also the columns: ``M[rows][:, cols]``; entries in columns
     left out are dropped. The result has the same entries in the same order as scipy's.
     """
-    M = as_csr(M)
     rows = np.asarray(rows, dtype=np.int64)
+    if rows.size == 0:  # a level with no rows in the block (most levels of a fleet's goals)
+        return _empty_csr(0, M.shape[1] if width is None else width)
+    M = as_csr(M)
     starts = M.indptr[rows]
     counts = M.indptr[rows + 1] - starts
     at = np.repeat(starts - np.cumsum(counts) + counts, counts) + np.arange(int(counts.sum()))
