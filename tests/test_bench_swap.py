@@ -78,6 +78,7 @@ def test_swap_records_carry_the_promised_fields(small_bench):
         assert r["crowded"]["definition"] == CROWDED_DEFINITION
         # CPU seconds per wall second of the child over each step: at most one core, and some of it
         assert 0.0 < r["cpu_share"]["p05"] <= r["cpu_share"]["median"] <= 1.05
+        assert r["host_reference_ms"] > 0.0  # the host's speed before the run (a fixed workload)
     h, w = records
     assert h["priority"] == {"checked_steps": 40, "passed_every_step": True, "first_failure": None}
     assert w["priority"]["checked_steps"] == 0 and w["priority"]["passed_every_step"] is None
@@ -263,3 +264,12 @@ def test_starts_closer_than_d_s_are_judged_from_when_the_fleet_is_separated():
     assert row["met"] and "starts are 0.100 m apart" in row["note"] and "separated at 0.15 s" in row["note"]
     (row,) = [t for t in target_rows([dict(rec, min_distance_once_separated_m=0.45)]) if "distance" in t["target"]]
     assert not row["met"] and "min distance 0.4500 m after separating" in row["note"]
+
+
+def test_the_host_reference_times_a_fixed_workload_that_does_not_depend_on_hompc():
+    """The reference repeats the same numpy, scipy and DAQP calls: its median is positive and says what it timed."""
+    from hompc.bench.machine import REFERENCE_WORKLOAD, host_reference
+
+    ref = host_reference(repeats=2)
+    assert ref["workload"] == REFERENCE_WORKLOAD and ref["repeats"] == 2
+    assert 0.0 < ref["ms"] < 5000.0

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import platform
 import resource
+import time
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -115,6 +116,46 @@ def source_revision() -> dict | None:
 
 
 _REVISION = source_revision()  # read when the measuring process imports hompc.bench, not when it reports
+
+
+REFERENCE_WORKLOAD = (
+    "200 DAQP solves of a fixed 40-variable QP with 60 rows, 200 products of a fixed 80 x 800 "
+    "sparse matrix with an 800 x 200 one, 200 SVDs of a fixed 30 x 30 matrix"
+)
+"""What :func:`host_reference` times: the kinds of call a crowded swap step makes, none of hompc's code."""
+
+
+def host_reference(repeats: int = 5) -> dict:
+    """How fast this host runs a fixed workload now (:data:`REFERENCE_WORKLOAD`), median of ``repeats`` [ms].
+
+    The workload calls numpy, scipy and DAQP only, so it does not change when hompc does: two
+    records with different references were measured on a host running at different speeds (a
+    shared machine drifts by 1.5-3x between sessions), and their step times differ by that too.
+    """
+    import daqp
+    import numpy as np
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(20261224)
+    L = rng.standard_normal((40, 40))
+    H = L @ L.T + 40.0 * np.eye(40)
+    f = rng.standard_normal(40)
+    A = rng.standard_normal((60, 40))
+    upper = rng.uniform(0.1, 1.0, 60)
+    lower = np.full(60, -1e30)
+    sense = np.zeros(60, dtype=np.int32)
+    S = sp.random_array((80, 800), density=0.005, format="csr", rng=rng)
+    T = sp.random_array((800, 200), density=0.01, format="csr", rng=rng)
+    D = rng.standard_normal((30, 30))
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(200):
+            daqp.solve(H, f, A, upper, lower, sense)
+            _ = S @ T
+            np.linalg.svd(D)
+        times.append(time.perf_counter() - t0)
+    return {"workload": REFERENCE_WORKLOAD, "ms": round(1e3 * float(np.median(times)), 2), "repeats": repeats}
 
 
 def _meta() -> dict:

@@ -20,6 +20,10 @@ after every step what the step left behind and prints it as one progress line:
   (``None`` for the weighted baseline, which has no priorities to check). It is called after
   the step's timer stopped, so it costs wall time but not step time.
 
+Before the run the child times :func:`hompc.bench.machine.host_reference`, a fixed workload of
+numpy, scipy and DAQP calls: the record's ``host_reference_ms`` says how fast the host ran then,
+so that records of different sessions can be told apart by the host's speed as well as by the code.
+
 The parent (:func:`bench_swap`) builds the record from those lines, so a case stopped by its
 budget still reports the percentiles of the steps it finished (its status says so).
 
@@ -42,7 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hompc.bench.machine import _meta, _own_peak_rss_mb
+from hompc.bench.machine import _meta, _own_peak_rss_mb, host_reference
 from hompc.bench.runner import _emit, sweep
 from hompc.errors import TaskError
 
@@ -206,11 +210,13 @@ def _swap_child(case: dict) -> dict:
     from hompc.sim import simulate
 
     p = _parameters(case)
+    reference = host_reference()  # how fast the host runs now, before the case loads it
     mpc, tasks = cs.build(case["method"], float(case.get("kappa", 10.0)), p)
     states = cs.initial_states(p, list(mpc.fleet))
     _emit(
         {
             "ready": True,
+            "host_reference_ms": reference["ms"],
             "n": int(mpc.layout.n),
             "steps_planned": int(round(p.duration / p.dt_s)),
             "radius_m": p.radius,
@@ -404,6 +410,7 @@ def _swap_record(out: dict) -> tuple[dict, dict]:
         "passed_every_step": (all(checked) if checked else None),
         "first_failure": failure,
     }
+    rec["host_reference_ms"] = ready.get("host_reference_ms")  # see hompc.bench.machine.host_reference
     rec["elapsed_s"] = out["elapsed_s"]
     rec["budget_s"] = case.get("budget_s")
     rec["worker_pid"] = out["worker_pid"]
