@@ -78,7 +78,9 @@ def test_swap_records_carry_the_promised_fields(small_bench):
         assert r["crowded"]["definition"] == CROWDED_DEFINITION
         # CPU seconds per wall second of the child over each step: at most one core, and some of it
         assert 0.0 < r["cpu_share"]["p05"] <= r["cpu_share"]["median"] <= 1.05
-        assert r["host_reference_ms"] > 0.0  # the host's speed before the run (a fixed workload)
+        ref = r["host_reference"]  # the host's speed around the run (a fixed workload, before and after)
+        assert r["host_reference_ms"] == max(ref["before_ms"], ref["after_ms"]) > 0.0
+        assert r["runs"] == 1 and r["discarded_host_reference_ms"] == [] and r["retry_slower"] is None
     h, w = records
     assert h["priority"] == {"checked_steps": 40, "passed_every_step": True, "first_failure": None}
     assert w["priority"]["checked_steps"] == 0 and w["priority"]["passed_every_step"] is None
@@ -273,3 +275,56 @@ def test_the_host_reference_times_a_fixed_workload_that_does_not_depend_on_hompc
     ref = host_reference(repeats=2)
     assert ref["workload"] == REFERENCE_WORKLOAD and ref["repeats"] == 2
     assert 0.0 < ref["ms"] < 5000.0
+
+
+def _fake_sweep(monkeypatch, references: dict, step_ms: dict):
+    """bench_swap with every run faked: case ``c``'s k-th run has host reference ``references[c][k]``."""
+    import hompc.bench.swap as swap
+
+    calls = {c: 0 for c in references}
+
+    def record(out):
+        c = out["case"]["case_id"]
+        k = calls[c]
+        calls[c] += 1
+        rec = {"case_id": c, "fleet": "omni", "method": "hierarchical", "n_c": 4, "n_r": out["case"]["n_r"],
+               "seed": 0, "host_reference_ms": references[c][k], "runs": 1, "discarded_host_reference_ms": [],
+               "step_p95_ms": step_ms[c][k]}  # fmt: skip
+        return rec, {"step_s": np.zeros(1)}
+
+    def sweep(cases, *, on_result, **_):
+        for case in cases:
+            on_result({"case": case})
+
+    monkeypatch.setattr(swap, "_swap_record", record)
+    monkeypatch.setattr(swap, "sweep", sweep)
+    return calls
+
+
+def test_slow_cases_run_again_and_the_run_the_host_ran_fastest_is_kept(monkeypatch):
+    """A case over F times the sweep's lowest reference runs again; the kept run is chosen by its reference only."""
+    ids = {n: swap_case_id(n, "omni", "hierarchical") for n in (10, 20, 40)}
+    refs = {ids[10]: [40.0], ids[20]: [80.0, 44.0], ids[40]: [90.0, 95.0, 100.0]}
+    # the step times favour the runs the host ran slower: the choice must not look at them
+    steps = {ids[10]: [5.0], ids[20]: [1.0, 9.0], ids[40]: [9.0, 2.0, 1.0]}
+    calls = _fake_sweep(monkeypatch, refs, steps)
+    seen = []
+    records, _ = bench_swap(robots=[10, 20, 40], methods=["hierarchical"], retry_slower=1.25,
+                            on_record=lambda r, a: seen.append((r["case_id"], r["runs"])))  # fmt: skip
+    by = {r["case_id"]: r for r in records}
+    assert calls == {ids[10]: 1, ids[20]: 2, ids[40]: 3}  # 40 ms is the lowest: 50 ms is the limit
+    assert (by[ids[10]]["runs"], by[ids[10]]["host_reference_ms"]) == (1, 40.0)
+    assert by[ids[20]]["host_reference_ms"] == 44.0 and by[ids[20]]["step_p95_ms"] == 9.0
+    assert by[ids[20]]["runs"] == 2 and by[ids[20]]["discarded_host_reference_ms"] == [80.0]
+    assert by[ids[40]]["host_reference_ms"] == 90.0 and by[ids[40]]["step_p95_ms"] == 9.0
+    assert by[ids[40]]["runs"] == 3 and by[ids[40]]["discarded_host_reference_ms"] == [95.0, 100.0]
+    assert seen[-1] == (ids[40], 3)  # the kept record is handed over again with its count of runs
+
+
+def test_without_retry_slower_every_case_runs_once(monkeypatch):
+    ids = [swap_case_id(n, "omni", "hierarchical") for n in (10, 20)]
+    calls = _fake_sweep(monkeypatch, {ids[0]: [40.0], ids[1]: [400.0]}, {ids[0]: [1.0], ids[1]: [1.0]})
+    records, _ = bench_swap(robots=[10, 20], methods=["hierarchical"])
+    assert calls == {ids[0]: 1, ids[1]: 1} and all(r["runs"] == 1 for r in records)
+    with pytest.raises(TaskError, match="retry_slower must be at least 1, got 0.5"):
+        bench_swap(robots=[10], methods=["hierarchical"], retry_slower=0.5)

@@ -99,6 +99,14 @@ def _add_commands(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="circle-swap, with --merge: leave out the cases the --json file already has as complete runs",
     )
+    q.add_argument(
+        "--retry-slower",
+        type=float,
+        default=None,
+        metavar="F",
+        help="circle-swap: run a case again (twice at most) when the host ran a fixed reference workload more than "
+        "F times slower around it than around the sweep's fastest case; the run with the fastest reference is kept",
+    )
     common(q)
     q = bsub.add_parser("solvers", help="every QP backend on the same problems: speed and per-level accuracy")
     q.add_argument("--cases", type=int, default=100, help="random hierarchies")
@@ -174,7 +182,15 @@ def run_command(args) -> int:
     elif args.bench == "rtf" and args.scenario == "circle-swap":
         return _run_swap(args, t0)
     elif args.bench == "rtf":
-        _only_for(args, "coverage", fleet="--fleet", methods="--methods", seeds="--seeds", duration="--duration")
+        _only_for(
+            args,
+            "coverage",
+            fleet="--fleet",
+            methods="--methods",
+            seeds="--seeds",
+            duration="--duration",
+            retry_slower="--retry-slower",
+        )
         if args.merge or args.skip_done:
             raise SystemExit("bench rtf: --merge and --skip-done apply to --scenario circle-swap only")
         defaults = _RTF_DEFAULTS["coverage"]
@@ -224,19 +240,23 @@ def _run_swap(args, t0: float) -> int:
         raise SystemExit("bench rtf: --merge needs --json OUT (the file to merge into)")
     if args.skip_done and not args.merge:
         raise SystemExit("bench rtf: --skip-done needs --merge (and --json OUT)")
+    if args.retry_slower is not None and not args.retry_slower >= 1.0:
+        raise SystemExit(
+            f"bench rtf: --retry-slower must be at least 1 (a factor over the fastest case), got {args.retry_slower}"
+        )
     old = load_swap(args.json) if args.merge and Path(args.json).exists() else ({"records": []}, {})
     skip = [r["case_id"] for r in old[0]["records"] if r.get("complete")] if args.skip_done else []
     for case_id in skip:
         print(f"skipped {case_id}: already recorded")
-    new_records: list[dict] = []
+    new_records: dict[str, dict] = {}
     new_steps: dict = {}
 
     def save(record: dict, arrays: dict) -> None:
         # every finished case is written at once: a stopped sweep keeps what it measured
-        new_records.append(record)
+        new_records[record["case_id"]] = record
         new_steps[record["case_id"]] = arrays
         if args.json:
-            write_swap(args.json, *merge_swap(old, new_records, new_steps))
+            write_swap(args.json, *merge_swap(old, list(new_records.values()), new_steps))
 
     defaults = _RTF_DEFAULTS["circle-swap"]
     (horizon, *more) = args.horizons or defaults["horizons"]
@@ -254,6 +274,7 @@ def _run_swap(args, t0: float) -> int:
         scheduler=args.scheduler,
         skip=skip,
         on_record=save,
+        retry_slower=args.retry_slower,
     )
     merged, merged_steps = merge_swap(old, records, steps)
     print(format_swap(records, growth_fits(merged), target_rows(merged)))

@@ -20,9 +20,14 @@ after every step what the step left behind and prints it as one progress line:
   (``None`` for the weighted baseline, which has no priorities to check). It is called after
   the step's timer stopped, so it costs wall time but not step time.
 
-Before the run the child times :func:`hompc.bench.machine.host_reference`, a fixed workload of
-numpy, scipy and DAQP calls: the record's ``host_reference_ms`` says how fast the host ran then,
-so that records of different sessions can be told apart by the host's speed as well as by the code.
+Before and after the run the child times :func:`hompc.bench.machine.host_reference`, a fixed
+workload of numpy, scipy and DAQP calls, none of hompc's. The record's ``host_reference_ms`` is
+the slower of the two: how fast the host ran around the case. On a shared machine that speed
+drifts, between sessions and within minutes (36 to 64 ms for the same workload in one sweep), and
+a case's step times drift with it. ``retry_slower`` (``--retry-slower F``) makes a sweep run again,
+up to ``retries`` times, each case whose reference is more than ``F`` times the lowest of the
+sweep, and keep of its runs the one with the lowest reference. The choice reads the reference
+only, never the step times; the record keeps the number of runs and the discarded references.
 
 The parent (:func:`bench_swap`) builds the record from those lines, so a case stopped by its
 budget still reports the percentiles of the steps it finished (its status says so).
@@ -46,7 +51,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hompc.bench.machine import _meta, _own_peak_rss_mb, host_reference
+from hompc.bench.machine import REFERENCE_WORKLOAD, _meta, _own_peak_rss_mb, host_reference
 from hompc.bench.runner import _emit, sweep
 from hompc.errors import TaskError
 
@@ -230,7 +235,8 @@ def _swap_child(case: dict) -> dict:
     )
     recorder = StepRecorder(tasks["collision"], p.radius, emit=True, check_priority=case.get("check_priority", True))
     sim = simulate(mpc, states, p.duration, substeps=p.substeps, events=[recorder], progress=False)
-    return {"kpis": cs.kpis(sim, p), "peak_rss_mb": _own_peak_rss_mb(), **_meta()}
+    after = host_reference()["ms"]  # the host may have slowed down during the run
+    return {"kpis": cs.kpis(sim, p), "peak_rss_mb": _own_peak_rss_mb(), "host_reference_after_ms": after, **_meta()}
 
 
 # -- the parent -----------------------------------------------------------------------------
@@ -410,7 +416,11 @@ def _swap_record(out: dict) -> tuple[dict, dict]:
         "passed_every_step": (all(checked) if checked else None),
         "first_failure": failure,
     }
-    rec["host_reference_ms"] = ready.get("host_reference_ms")  # see hompc.bench.machine.host_reference
+    before, after = ready.get("host_reference_ms"), (result or {}).get("host_reference_after_ms")
+    rec["host_reference"] = {"before_ms": before, "after_ms": after, "workload": REFERENCE_WORKLOAD}
+    known = [v for v in (before, after) if v is not None]
+    rec["host_reference_ms"] = max(known) if known else None  # the slower of the two (see host_reference)
+    rec["runs"], rec["discarded_host_reference_ms"] = 1, []
     rec["elapsed_s"] = out["elapsed_s"]
     rec["budget_s"] = case.get("budget_s")
     rec["worker_pid"] = out["worker_pid"]
@@ -468,12 +478,18 @@ def bench_swap(
     check_priority: bool = True,
     skip: Collection[str] = (),
     on_record: Callable[[dict, dict], None] | None = None,
+    retry_slower: float | None = None,
+    retries: int = 2,
 ) -> tuple[list[dict], dict[str, dict[str, np.ndarray]]]:
     """Every case as a whole run in a fresh process.
 
     Args:
         skip: ``case_id`` values not to run (e.g. those already recorded).
-        on_record: called with ``(record, arrays)`` of each case as soon as it ends.
+        on_record: called with ``(record, arrays)`` of each case as soon as it ends, and again
+            when a later run of it is kept instead.
+        retry_slower: run again the cases whose host reference is more than this many times the
+            lowest of the sweep (``None``: never); see the module.
+        retries: at most this many more runs per case.
 
     Returns:
         ``(records, steps)``: one record per case (sorted by fleet, method, ``n_r``, seed) and,
@@ -491,19 +507,54 @@ def bench_swap(
         kappa=kappa,
         check_priority=check_priority,
     )
+    if retry_slower is not None and not retry_slower >= 1.0:
+        raise TaskError(f"bench rtf --scenario circle-swap: retry_slower must be at least 1, got {retry_slower!r}")
     cases = [c for c in cases if c["case_id"] not in set(skip)]
-    records, steps = [], {}
+    kept: dict[str, dict] = {}
+    steps: dict = {}
 
     def done(out: dict) -> None:
         rec, arrays = _swap_record(out)
-        records.append(rec)
+        old = kept.get(rec["case_id"])
+        if old is not None:  # a run again: keep the one the host ran faster, by the reference alone
+            rec["runs"] = old["runs"] + 1
+            if _slower(rec, old):
+                old["runs"] = rec["runs"]
+                old["discarded_host_reference_ms"].append(rec["host_reference_ms"])
+                if on_record is not None:
+                    on_record(old, steps[old["case_id"]])
+                return
+            rec["discarded_host_reference_ms"] = [*old["discarded_host_reference_ms"], old["host_reference_ms"]]
+        rec["retry_slower"] = retry_slower
+        kept[rec["case_id"]] = rec
         steps[rec["case_id"]] = arrays
         if on_record is not None:
             on_record(rec, arrays)
 
     if cases:
         sweep(cases, workers=workers, scheduler=scheduler, budget_s=budget_s, on_result=done)
-    return _sorted(records), steps
+    for _ in range(retries if retry_slower is not None else 0):
+        again = _slow_cases(cases, kept, retry_slower)
+        if not again:
+            break
+        sweep(again, workers=workers, scheduler=scheduler, budget_s=budget_s, on_result=done)
+    return _sorted(kept.values()), steps
+
+
+def _slower(a: dict, b: dict) -> bool:
+    """Whether record ``a``'s host reference is slower than ``b``'s (a missing one counts as slowest)."""
+    inf = float("inf")
+    ra, rb = a.get("host_reference_ms"), b.get("host_reference_ms")
+    return (inf if ra is None else ra) >= (inf if rb is None else rb)
+
+
+def _slow_cases(cases: Sequence[dict], kept: dict[str, dict], factor: float) -> list[dict]:
+    """The cases whose kept run's host reference exceeds ``factor`` times the lowest of them all."""
+    refs = [r["host_reference_ms"] for r in kept.values() if r.get("host_reference_ms")]
+    if not refs:
+        return []
+    limit = factor * min(refs)
+    return [c for c in cases if c["case_id"] in kept and (kept[c["case_id"]].get("host_reference_ms") or 0.0) > limit]
 
 
 def _sorted(records: Sequence[dict]) -> list[dict]:
