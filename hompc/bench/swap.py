@@ -23,8 +23,10 @@ after every step what the step left behind and prints it as one progress line:
 Before and after the run the child times :func:`hompc.bench.machine.host_reference`, a fixed
 workload of numpy, scipy and DAQP calls, none of hompc's. The record's ``host_reference_ms`` is
 the slower of the two: how fast the host ran around the case. On a shared machine that speed
-drifts, between sessions and within minutes (36 to 64 ms for the same workload in one sweep), and
-a case's step times drift with it. ``retry_slower`` (``--retry-slower F``) makes a sweep run again,
+drifts between sessions, and within a sweep it changes from one second to the next (36 to 70 ms
+for the same workload in one sweep; 61, 61 and 37 ms in three samples in a row), and a case's
+step times drift with it. Two samples of 0.2 s each can flag a host that was slow around a case,
+not every slow second during it. ``retry_slower`` (``--retry-slower F``) makes a sweep run again,
 up to ``retries`` times, each case whose reference is more than ``F`` times the lowest of the
 sweep, and keep of its runs the one with the lowest reference. The choice reads the reference
 only, never the step times; the record keeps the number of runs and the discarded references.
